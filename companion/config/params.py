@@ -1,0 +1,135 @@
+"""The companion's parameters: the nominal model and every gain, with unit, bounds and meaning.
+
+These are what the companion *believes*; the simulator's truth lives in `sim/profile.py` and is
+never read from here. `companion check-config FILE` validates a file against this tree.
+"""
+
+from __future__ import annotations
+
+from companion.config.schema import config, items, param, section
+
+Vec3 = tuple[float, float, float]
+
+
+@config
+class VehicleModel:
+    mass_kg: float = param(2.22, "kg", 0.5, 10.0, "chassis mass without the arm (paper: 2.4 kg all up)")
+    arm_mass_kg: float = param(0.18, "kg", 0.0, 1.0,
+                               "arm mass carried rigidly while no arm model is active")
+    inertia_kgm2: Vec3 = param((0.025, 0.025, 0.045), "kg m^2", 1e-4, 1.0,
+                               "chassis inertia about the body axes")
+    rotor_max_thrust_n: float = param(11.0, "N", 1.0, 50.0, "maximum thrust of one rotor")
+    rotor_count: int = param(4, "", 4, 8, "number of rotors")
+    gravity_mps2: float = param(9.80665, "m/s^2", 9.7, 9.9, "local gravity")
+
+    @property
+    def total_mass_kg(self) -> float:
+        return self.mass_kg + self.arm_mass_kg
+
+    @property
+    def max_thrust_n(self) -> float:
+        return self.rotor_max_thrust_n * self.rotor_count
+
+
+@config
+class EkfConfig:
+    gyro_noise: float = param(0.015, "rad/s", 1e-5, 1.0,
+                              "gyro white noise per sample incl. vibration (PX4 EKF2_GYR_NOISE)")
+    accel_noise: float = param(0.35, "m/s^2", 1e-4, 5.0,
+                               "accel white noise per sample incl. vibration (EKF2_ACC_NOISE)")
+    gyro_bias_rw: float = param(1e-4, "rad/s^2/sqrt(Hz)", 0.0, 1.0, "gyro bias random walk")
+    accel_bias_rw: float = param(3e-3, "m/s^3/sqrt(Hz)", 0.0, 1.0, "accel bias random walk")
+    mocap_pos_std_m: float = param(0.0005, "m", 1e-5, 0.1, "mocap position noise")
+    mocap_att_std_rad: float = param(0.003, "rad", 1e-5, 0.5, "mocap attitude noise")
+    init_gyro_bias_std: float = param(0.01, "rad/s", 0.0, 1.0, "initial gyro bias uncertainty")
+    init_accel_bias_std: float = param(0.1, "m/s^2", 0.0, 2.0, "initial accel bias uncertainty")
+    gate_sigma: float = param(5.0, "sigma", 1.0, 100.0, "innovation gate for mocap (test ratio)")
+    history_s: float = param(0.1, "s", 0.01, 1.0,
+                             "how far back a late mocap sample can be fused (rewind buffer)")
+    mocap_timeout_s: float = param(0.5, "s", 0.01, 10.0,
+                                   "no accepted mocap for this long: estimator unhealthy")
+    max_pos_std_m: float = param(0.05, "m", 1e-4, 10.0,
+                                 "position std above which the estimate is unhealthy")
+    mocap_body_id: int = param(1, "", 0, 65535, "rigid body id of the vehicle in the mocap stream")
+
+
+@config
+class AerialConfig:
+    """Cascaded position/velocity PID with reference feed-forward (paper IV-A)."""
+
+    kp_pos: Vec3 = param((1.6, 1.6, 2.0), "1/s", 0.0, 20.0, "position -> velocity gain")
+    ki_pos: Vec3 = param((0.0, 0.0, 0.0), "1/s^2", 0.0, 20.0, "position integral gain")
+    kp_vel: Vec3 = param((3.2, 3.2, 4.0), "1/s", 0.0, 50.0, "velocity -> acceleration gain")
+    ki_vel: Vec3 = param((1.2, 1.2, 1.6), "1/s^2", 0.0, 50.0, "velocity integral gain")
+    kd_vel: Vec3 = param((0.0, 0.0, 0.0), "", 0.0, 5.0, "velocity derivative gain")
+    vel_int_limit_mps2: float = param(2.0, "m/s^2", 0.0, 10.0,
+                                      "clamp of the velocity integrator's acceleration")
+    max_vel_mps: float = param(1.5, "m/s", 0.05, 10.0, "limit of the commanded velocity")
+    max_accel_mps2: float = param(4.0, "m/s^2", 0.1, 20.0, "limit of the horizontal command")
+    max_tilt_deg: float = param(30.0, "deg", 1.0, 60.0, "tilt limit of the attitude setpoint")
+    rotor_drag_n_per_mps: float = param(0.3, "N/(m/s)", 0.0, 5.0,
+                                        "nominal rotor drag compensated as feed-forward")
+    compensate_arm: bool = param(True, "", desc="subtract the arm reaction force (eq. 14)")
+
+
+@config
+class ThrustModelConfig:
+    """Newtons <-> PX4's normalised thrust, with an online hover-thrust estimate."""
+
+    hover_thrust_init: float = param(0.0, "", 0.0, 0.95,
+                                     "initial hover thrust; 0 = from the nominal model")
+    learn: bool = param(True, "", desc="learn the thrust scale online (as PX4's mc_hover_thrust)")
+    process_noise: float = param(0.01, "1/sqrt(s)", 0.0, 1.0,
+                                 "random walk of the thrust scale (battery sag, rotor wear)")
+    accel_noise_mps2: float = param(0.6, "m/s^2", 0.01, 10.0,
+                                    "vertical accel noise seen by the estimator")
+    min_scale: float = param(0.7, "", 0.1, 1.0, "lowest thrust scale accepted")
+    max_scale: float = param(1.3, "", 1.0, 3.0, "highest thrust scale accepted")
+    min_thrust: float = param(0.05, "", 0.0, 0.5, "lowest normalised thrust sent in flight")
+    max_thrust: float = param(0.9, "", 0.5, 1.0, "highest normalised thrust sent")
+
+
+@config
+class ReferenceConfig:
+    max_speed_mps: float = param(0.6, "m/s", 0.01, 5.0, "speed limit of generated trajectories")
+    max_accel_mps2: float = param(0.2, "m/s^2", 0.01, 10.0, "acceleration limit")
+
+
+@config
+class Task:
+    """One step of a mission. kind: hover (hold `target_w` for `duration_s`), goto (straight line
+    to `target_w`), circle (radius `radius_m` about `center_w` in the plane normal to `axis_w`)."""
+
+    kind: str = param("hover", "", choices=("hover", "goto", "circle"), desc="what to do")
+    target_w: Vec3 = param((0.0, 0.0, 1.0), "m", -100.0, 100.0, "goal position")
+    yaw_deg: float = param(0.0, "deg", -360.0, 360.0, "yaw to hold")
+    duration_s: float = param(0.0, "s", 0.0, 3600.0, "hold time (hover) or extra dwell at the end")
+    center_w: Vec3 = param((0.0, 0.0, 1.0), "m", -100.0, 100.0, "circle centre")
+    radius_m: float = param(0.15, "m", 0.0, 20.0, "circle radius")
+    axis_w: Vec3 = param((0.0, 0.0, 1.0), "", -1.0, 1.0, "circle plane normal")
+    speed_mps: float = param(0.0, "m/s", 0.0, 5.0, "cruise speed; 0 = the reference limit")
+    turns: float = param(1.0, "", 0.0, 100.0, "circle turns")
+
+
+@config
+class LogConfig:
+    chunk_size_bytes: int = param(262144, "B", 4096, 64 * 1024 * 1024, "MCAP chunk size")
+    flush_period_s: float = param(1.0, "s", 0.05, 10.0, "at most this much data lost on a crash")
+    compression: str = param("zstd", "", choices=("zstd", "lz4", "none"), desc="chunk compression")
+
+
+@config
+class CompanionConfig:
+    tick_hz: float = param(250.0, "Hz", 50.0, 1000.0, "control tick rate")
+    takeoff_ground_z_m: float = param(0.0, "m", -100.0, 100.0, "ground height at start")
+    vehicle: VehicleModel = section(VehicleModel, "nominal vehicle model")
+    ekf: EkfConfig = section(EkfConfig, "state estimator")
+    aerial: AerialConfig = section(AerialConfig, "aerial-mode controller")
+    thrust: ThrustModelConfig = section(ThrustModelConfig, "thrust model")
+    reference: ReferenceConfig = section(ReferenceConfig, "trajectory limits")
+    mission: tuple[Task, ...] = items(Task, desc="the tasks to fly, in order")
+    log: LogConfig = section(LogConfig, "MCAP log")
+
+    @property
+    def tick_period_ns(self) -> int:
+        return round(1e9 / self.tick_hz)

@@ -1,0 +1,176 @@
+"""Messages: the contract between the pure core and everything around it.
+
+Every message is a frozen, slotted, keyword-only dataclass with a `Header`. SI units everywhere,
+the frame in the field name (`p_w`: position in world, `q_wb`: body-to-world quaternion, w first,
+`omega_b`: body rates in the body frame). World is z up, body is x forward, y left, z along thrust.
+`None` means "not commanded" / "not available".
+
+Vectors are tuples of floats, not numpy arrays: they are immutable, hashable, compare exactly and
+serialise to JSON without loss (orjson writes the shortest round-tripping repr of every float),
+which is what makes logs deterministic and replay bit exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]  # w, x, y, z
+
+_msg = dataclass(frozen=True, slots=True, kw_only=True)
+
+
+@_msg
+class Header:
+    stamp_ns: int  # when the quantity was sampled (sensor time, on our clock)
+    recv_ns: int  # when it reached the companion
+    seq: int  # per-source counter
+    source: str  # e.g. "px4.imu", "mocap", "servo", "mhe", "core"
+
+
+# ---------------------------------------------------------------- inputs (sources -> core)
+@_msg
+class ImuSample:
+    """PX4 HIGHRES_IMU, already converted to FLU body axes."""
+
+    header: Header
+    gyro_b: Vec3  # rad/s
+    accel_b: Vec3  # specific force, m/s^2 (reads +g on z when level and still)
+
+
+@_msg
+class AttitudeSample:
+    """PX4's own attitude estimate (ATTITUDE_QUATERNION), FLU body -> ENU world."""
+
+    header: Header
+    q_wb: Quat
+    omega_b: Vec3  # rad/s
+
+
+@_msg
+class MocapPose:
+    """One rigid body from the motion-capture system, world z up."""
+
+    header: Header
+    body_id: int
+    p_w: Vec3  # m
+    q_wb: Quat
+    valid: bool  # tracking valid flag of the mocap system
+
+
+@_msg
+class ServoState:
+    """Arm joint feedback from the servo bus (joint order of the arm model)."""
+
+    header: Header
+    q: tuple[float, ...]  # rad
+    qd: tuple[float, ...]  # rad/s
+    fresh: tuple[bool, ...]  # per joint: the reading came from this cycle
+
+
+@_msg
+class FcuStatus:
+    """PX4 heartbeat / status summary."""
+
+    header: Header
+    armed: bool
+    offboard: bool
+    link_ok: bool
+    battery_v: float | None = None
+
+
+# ---------------------------------------------------------------- outputs (core -> sinks)
+@_msg
+class AttitudeSetpoint:
+    """What the companion sends to PX4: attitude + normalised collective thrust."""
+
+    header: Header
+    q_wb: Quat  # desired body -> world attitude (FLU -> ENU; the PX4 adapter converts)
+    thrust: float  # normalised collective thrust command in [0, 1]
+    thrust_n: float  # the collective thrust in newtons this command is meant to produce
+
+
+@_msg
+class JointGoals:
+    header: Header
+    q: tuple[float, ...]  # rad
+    qd: tuple[float, ...]  # rad/s feed-forward (0 when not used)
+
+
+@_msg
+class StateEstimate:
+    """EKF output at the tick time (latency-compensated)."""
+
+    header: Header
+    p_w: Vec3
+    v_w: Vec3
+    q_wb: Quat
+    omega_b: Vec3
+    bias_gyro_b: Vec3
+    bias_accel_b: Vec3
+    pos_std_m: float  # sqrt of the largest position variance
+    healthy: bool
+    mocap_age_s: float  # time since the last accepted mocap sample
+
+
+@_msg
+class ControlDebug:
+    """What the active controller wanted: the reference and the force it asked for."""
+
+    header: Header
+    mode: str
+    p_ref_w: Vec3
+    v_ref_w: Vec3
+    a_ref_w: Vec3
+    yaw_ref: float  # rad
+    force_w: Vec3  # desired total rotor force in world, N
+    arm_force_w: Vec3  # arm reaction force compensated, N
+    hover_thrust: float  # learnt normalised hover thrust
+    thrust_scale: float  # learnt newtons-per-unit-thrust correction (1.0 = nominal map)
+
+
+@_msg
+class ModeEvent:
+    header: Header
+    previous: str
+    mode: str
+    reason: str
+
+
+@_msg
+class TickRecord:
+    """Which inputs a tick consumed, so that a replay can hand it exactly the same ones."""
+
+    header: Header
+    tick: int
+    consumed: tuple[tuple[str, int], ...]  # (source, seq) in the order they were applied
+    compute_ns: int = 0  # wall time of the step, filled in by the driver (not by the core)
+
+
+@_msg
+class Outputs:
+    """Everything one `Pipeline.step` returns."""
+
+    setpoint: AttitudeSetpoint | None
+    joint_goals: JointGoals | None
+    estimate: StateEstimate | None
+    debug: ControlDebug | None
+    events: tuple[ModeEvent, ...] = field(default=())
+
+
+InputMsg = ImuSample | AttitudeSample | MocapPose | ServoState | FcuStatus
+
+#: topic of every message type in the log
+TOPIC = {
+    ImuSample: "/in/imu",
+    AttitudeSample: "/in/attitude",
+    MocapPose: "/in/mocap",
+    ServoState: "/in/servo",
+    FcuStatus: "/in/fcu_status",
+    AttitudeSetpoint: "/out/setpoint",
+    JointGoals: "/out/joint_goals",
+    StateEstimate: "/out/estimate",
+    ControlDebug: "/out/control",
+    ModeEvent: "/out/mode_event",
+    TickRecord: "/tick",
+}
