@@ -1,0 +1,74 @@
+"""Aerial-mode controller (paper IV-A): cascaded position/velocity PID with feed-forward, the
+desired force, and the attitude determination of eq. 14.
+
+Eq. 14 writes the desired pitch and roll as atan of the horizontal force over the vertical one,
+rotated by yaw, with the arm force ^0f_0 subtracted. That is a small-angle, Euler-angle form of
+"point the thrust axis along the force the rotors must produce". We implement the exact vector
+form: the rotors must produce F = m (a_cmd + g e_z) + drag_ff - f_arm_w, the desired body z is
+F / |F| and the attitude is built from that axis and the reference yaw (frames, not Euler angles,
+so no roll/pitch ordering error and no sign convention of the paper's F_z to get wrong). The
+collective thrust is |F|, through the learnt thrust model to PX4's [0, 1].
+"""
+
+from __future__ import annotations
+
+import math
+
+from companion.config.params import AerialConfig, VehicleModel
+from companion.dynamics.frames import Quat, Vec3, attitude_from_thrust_axis
+from companion.reference.trajectory import RefSample
+
+
+class AerialController:
+    def __init__(self, cfg: AerialConfig, vehicle: VehicleModel):
+        self.cfg = cfg
+        self.mass = vehicle.total_mass_kg
+        self.g = vehicle.gravity_mps2
+        self.max_tilt = math.radians(cfg.max_tilt_deg)
+        self.reset()
+
+    def reset(self) -> None:
+        self.int_p = [0.0, 0.0, 0.0]
+        self.int_v = [0.0, 0.0, 0.0]
+        self.prev_ev: list[float] | None = None
+
+    def update(self, dt: float, p_w: Vec3, v_w: Vec3, ref: RefSample,
+               arm_force_w: Vec3 = (0.0, 0.0, 0.0)) -> tuple[Quat, float, Vec3]:
+        """Returns (attitude setpoint q_wb, collective thrust in N, rotor force in world)."""
+        c = self.cfg
+        a_cmd = [0.0, 0.0, 0.0]
+        ev_now = [0.0, 0.0, 0.0]
+        vlim = c.max_vel_mps
+        ilim = c.vel_int_limit_mps2
+        for i in range(3):
+            ep = ref.p_w[i] - p_w[i]
+            self.int_p[i] += ep * dt
+            v_cmd = ref.v_w[i] + c.kp_pos[i] * ep + c.ki_pos[i] * self.int_p[i]
+            v_cmd = max(-vlim, min(vlim, v_cmd))
+            ev = v_cmd - v_w[i]
+            ev_now[i] = ev
+            iv = self.int_v[i] + c.ki_vel[i] * ev * dt  # integrate the acceleration it adds
+            self.int_v[i] = max(-ilim, min(ilim, iv))
+            d = 0.0 if self.prev_ev is None else (ev - self.prev_ev[i]) / dt
+            a_cmd[i] = ref.a_w[i] + c.kp_vel[i] * ev + self.int_v[i] + c.kd_vel[i] * d
+        self.prev_ev = ev_now
+        ah = math.hypot(a_cmd[0], a_cmd[1])
+        if ah > c.max_accel_mps2:
+            a_cmd[0] *= c.max_accel_mps2 / ah
+            a_cmd[1] *= c.max_accel_mps2 / ah
+
+        m = self.mass
+        kd = c.rotor_drag_n_per_mps  # rotor drag opposes the horizontal velocity
+        f = [m * a_cmd[0] + kd * ref.v_w[0] - arm_force_w[0],
+             m * a_cmd[1] + kd * ref.v_w[1] - arm_force_w[1],
+             m * (a_cmd[2] + self.g) - arm_force_w[2]]
+        f[2] = max(f[2], 0.1 * m * self.g)  # never ask to push down
+        # tilt limit: keep the vertical component, shorten the horizontal one
+        fh = math.hypot(f[0], f[1])
+        max_h = f[2] * math.tan(self.max_tilt)
+        if fh > max_h:
+            f[0] *= max_h / fh
+            f[1] *= max_h / fh
+        thrust = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        q_sp = attitude_from_thrust_axis((f[0], f[1], f[2]), ref.yaw)
+        return q_sp, thrust, (f[0], f[1], f[2])

@@ -1,0 +1,133 @@
+"""Rotations on plain floats: quaternions (w, x, y, z), rotation matrices as 3x3 tuples.
+
+Written on scalars on purpose: for 3-vectors and 4-vectors, CPython float arithmetic is several
+times faster than numpy calls, and these run in the simulator's 1 kHz loop and in every tick.
+`q_ab` rotates vectors from frame b into frame a: v_a = q_ab * v_b * q_ab^-1.
+"""
+
+from __future__ import annotations
+
+import math
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+Mat3 = tuple[Vec3, Vec3, Vec3]
+
+Q_IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+
+
+def qmul(a: Quat, b: Quat) -> Quat:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def qconj(q: Quat) -> Quat:
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def qnormalize(q: Quat) -> Quat:
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
+
+
+def qcanonical(q: Quat) -> Quat:
+    """The representative with w >= 0 (q and -q are the same rotation)."""
+    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+def qrotate(q: Quat, v: Vec3) -> Vec3:
+    """Rotate v by q (v_a = R_ab v_b for q = q_ab)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    # t = 2 * cross(q.xyz, v); v' = v + w t + cross(q.xyz, t)
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty,
+            vy + w * ty + z * tx - x * tz,
+            vz + w * tz + x * ty - y * tx)
+
+
+def qrotate_inv(q: Quat, v: Vec3) -> Vec3:
+    return qrotate((q[0], -q[1], -q[2], -q[3]), v)
+
+
+def qexp(rx: float, ry: float, rz: float) -> Quat:
+    """Quaternion of the rotation vector (axis * angle)."""
+    a = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if a < 1e-12:
+        return qnormalize((1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz))
+    s = math.sin(0.5 * a) / a
+    return (math.cos(0.5 * a), rx * s, ry * s, rz * s)
+
+
+def qlog(q: Quat) -> Vec3:
+    """Rotation vector of q, the short way round (|angle| <= pi)."""
+    w, x, y, z = qcanonical(q)
+    n = math.sqrt(x * x + y * y + z * z)
+    if n < 1e-12:
+        return (2.0 * x, 2.0 * y, 2.0 * z)
+    k = 2.0 * math.atan2(n, w) / n
+    return (x * k, y * k, z * k)
+
+
+def qangle(a: Quat, b: Quat) -> float:
+    """Angle of the rotation between a and b, in [0, pi]."""
+    d = abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
+    return 2.0 * math.acos(min(1.0, d))
+
+
+def qfrom_rotmat(m: Mat3) -> Quat:
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+    return qcanonical(qnormalize(q))
+
+
+def rotmat(q: Quat) -> Mat3:
+    w, x, y, z = q
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+
+
+def yaw_of(q: Quat) -> float:
+    """Heading of the body x axis projected on the horizontal plane (rad)."""
+    w, x, y, z = q
+    return math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+
+
+def attitude_from_thrust_axis(z_w: Vec3, yaw: float) -> Quat:
+    """The attitude whose body z points along z_w and whose heading is `yaw`.
+
+    Built from frames, not Euler angles: x_b is the yaw direction projected onto the plane normal
+    to z_b (as PX4's `bodyzToAttitude`), so there is no roll/pitch ordering to get wrong.
+    """
+    zx, zy, zz = z_w
+    n = math.sqrt(zx * zx + zy * zy + zz * zz)
+    zx, zy, zz = zx / n, zy / n, zz / n
+    cx, cy = math.cos(yaw), math.sin(yaw)
+    # y_b = z_b x x_c, with x_c the heading direction in the horizontal plane
+    yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx
+    m = math.sqrt(yx * yx + yy * yy + yz * yz)
+    if m < 1e-9:  # thrust axis horizontal and along the heading: pick any y
+        yx, yy, yz, m = 0.0, 1.0, 0.0, 1.0
+    yx, yy, yz = yx / m, yy / m, yz / m
+    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx
+    return qfrom_rotmat(((xx, yx, zx), (xy, yy, zy), (xz, yz, zz)))

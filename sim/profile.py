@@ -1,0 +1,109 @@
+"""The simulator realism profile (shared/design/sim-profile.md) as typed parameters.
+
+`configs/sim/reference.yaml` holds the profile's values; scenarios may only add to it (planes,
+initial state, scripted faults), never weaken it. Ranges are "nominal ± fraction": each seed draws
+the truth once, uniformly within them (see `sim/truth.py`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from companion.config.schema import config, load_file, param, section
+
+Vec3 = tuple[float, float, float]
+PROFILE_PATH = Path(__file__).resolve().parent.parent / "configs" / "sim" / "reference.yaml"
+
+
+@config
+class VehicleTruth:
+    mass_kg: float = param(2.22, "kg", 0.5, 10.0, "nominal chassis mass without the arm")
+    mass_frac: float = param(0.03, "", 0.0, 0.5, "truth = nominal x (1 +- frac)")
+    arm_mass_kg: float = param(0.18, "kg", 0.0, 1.0, "arm mass (rigid while the arm is stowed)")
+    arm_mass_frac: float = param(0.05, "", 0.0, 0.5, "per-link mass spread")
+    inertia_kgm2: Vec3 = param((0.025, 0.025, 0.045), "kg m^2", 1e-4, 1.0, "chassis inertia")
+    inertia_frac: float = param(0.10, "", 0.0, 0.5, "per-axis spread")
+    com_offset_max_m: float = param(0.005, "m", 0.0, 0.05, "centre-of-mass offset, any direction")
+    diagonal_m: float = param(0.330, "m", 0.1, 2.0, "diagonal wheelbase (motor to motor)")
+    rotor_max_thrust_n: float = param(11.0, "N", 1.0, 50.0, "maximum thrust per rotor")
+    kt_frac: float = param(0.03, "", 0.0, 0.3, "thrust coefficient spread per vehicle")
+    battery_sag_frac: float = param(0.02, "", 0.0, 0.2, "thrust lost linearly over the sag time")
+    battery_sag_time_s: float = param(300.0, "s", 1.0, 36000.0, "time over which the sag happens")
+    motor_tau_s: float = param(0.030, "s", 0.001, 0.5, "motor time constant")
+    motor_tau_frac: float = param(0.20, "", 0.0, 0.9, "motor time constant spread")
+    yaw_moment_m: float = param(0.016, "m", 0.0, 0.1, "rotor drag torque per newton of thrust")
+    rotor_drag_n_per_mps: float = param(0.3, "N/(m/s)", 0.0, 5.0, "horizontal rotor drag")
+    rotor_drag_frac: float = param(0.30, "", 0.0, 0.9, "rotor drag spread")
+    dist_sigma_n: float = param(0.1, "N", 0.0, 10.0, "Ornstein-Uhlenbeck disturbance, per axis")
+    dist_tau_s: float = param(1.0, "s", 0.01, 100.0, "disturbance correlation time")
+    gravity_mps2: float = param(9.80665, "m/s^2", 9.7, 9.9, "gravity")
+
+
+@config
+class FcuProfile:
+    """PX4's attitude and rate loops and mixer, as the profile sets them."""
+
+    att_p: Vec3 = param((6.5, 6.5, 2.8), "1/s", 0.0, 20.0, "MC_ROLL_P, MC_PITCH_P, MC_YAW_P")
+    yaw_weight: float = param(0.4, "", 0.0, 1.0, "MC_YAW_WEIGHT (reduced-attitude priority)")
+    rate_p: Vec3 = param((0.15, 0.15, 0.2), "", 0.0, 2.0, "MC_*RATE_P")
+    rate_i: Vec3 = param((0.2, 0.2, 0.1), "", 0.0, 2.0, "MC_*RATE_I")
+    rate_d: Vec3 = param((0.003, 0.003, 0.0), "", 0.0, 0.1, "MC_*RATE_D")
+    rate_int_lim: float = param(0.3, "", 0.0, 1.0, "MC_*_INT_LIM")
+    rate_max_dps: Vec3 = param((220.0, 220.0, 200.0), "deg/s", 1.0, 2000.0, "rate limits")
+    loop_hz: float = param(400.0, "Hz", 50.0, 2000.0, "rate loop (IMU_GYRO_RATEMAX)")
+    gyro_cutoff_hz: float = param(40.0, "Hz", 1.0, 500.0, "IMU_GYRO_CUTOFF (2nd order)")
+    dgyro_cutoff_hz: float = param(20.0, "Hz", 1.0, 500.0, "IMU_DGYRO_CUTOFF")
+    offboard_loss_s: float = param(1.0, "s", 0.1, 60.0, "COM_OF_LOSS_T")
+
+
+@config
+class ImuProfile:
+    rate_hz: float = param(250.0, "Hz", 10.0, 2000.0, "HIGHRES_IMU rate")
+    gyro_density: float = param(2.4e-4, "rad/s/sqrt(Hz)", 0.0, 1.0, "gyro white noise density")
+    gyro_vibration: float = param(0.02, "rad/s", 0.0, 1.0, "gyro vibration (white, per sample)")
+    accel_density: float = param(2e-3, "m/s^2/sqrt(Hz)", 0.0, 1.0, "accel noise density")
+    accel_vibration: float = param(0.3, "m/s^2", 0.0, 5.0, "accel vibration per sample")
+    gyro_bias_max_dps: float = param(0.5, "deg/s", 0.0, 10.0, "turn-on gyro bias per axis")
+    accel_bias_max: float = param(0.05, "m/s^2", 0.0, 1.0, "turn-on accel bias per axis")
+    gyro_bias_rw: float = param(1e-5, "rad/s^2/sqrt(Hz)", 0.0, 1.0, "gyro bias random walk")
+    accel_bias_rw: float = param(1e-4, "m/s^3/sqrt(Hz)", 0.0, 1.0, "accel bias random walk")
+
+
+@config
+class AttitudeProfile:
+    rate_hz: float = param(250.0, "Hz", 10.0, 2000.0, "ATTITUDE_QUATERNION rate")
+    error_deg: float = param(0.3, "deg", 0.0, 10.0, "PX4 attitude error (slowly varying)")
+    error_tau_s: float = param(5.0, "s", 0.1, 1000.0, "correlation time of that error")
+
+
+@config
+class MocapProfile:
+    rate_hz: float = param(240.0, "Hz", 10.0, 2000.0, "rigid-body rate")
+    pos_sigma_m: float = param(0.0002, "m", 0.0, 0.1, "position noise")
+    att_sigma_deg: float = param(0.1, "deg", 0.0, 10.0, "orientation noise")
+    latency_s: float = param(0.006, "s", 0.0, 0.5, "mean latency")
+    jitter_s: float = param(0.001, "s", 0.0, 0.1, "latency jitter (uniform +-)")
+    loss_frac: float = param(0.005, "", 0.0, 0.5, "frames lost at random")
+    occlusion_s: float = param(0.2, "s", 0.0, 10.0, "duration of the per-minute occlusion")
+    occlusions_per_min: float = param(1.0, "1/min", 0.0, 60.0, "occlusions per minute")
+
+
+@config
+class LinkProfile:
+    mavlink_latency_s: float = param(0.002, "s", 0.0, 0.5, "MAVLink latency each way")
+    mavlink_jitter_s: float = param(0.001, "s", 0.0, 0.1, "latency jitter (uniform +-)")
+
+
+@config
+class SimProfile:
+    physics_hz: float = param(1000.0, "Hz", 100.0, 10000.0, "fixed physics step")
+    vehicle: VehicleTruth = section(VehicleTruth)
+    fcu: FcuProfile = section(FcuProfile)
+    imu: ImuProfile = section(ImuProfile)
+    attitude: AttitudeProfile = section(AttitudeProfile)
+    mocap: MocapProfile = section(MocapProfile)
+    link: LinkProfile = section(LinkProfile)
+
+
+def load_profile(path: str | Path = PROFILE_PATH, overrides: list[str] = ()) -> SimProfile:
+    return load_file(SimProfile, path, list(overrides))
