@@ -1,0 +1,30 @@
+"""Reply deadlines from byte counts, so a missing reply costs one computed budget, not 34 ms.
+
+A transaction occupies the wire for (tx + rx) bytes at 10 bits/byte (8N1), every replying
+servo adds its Return Delay Time plus a processing turnaround, the USB adapter may hold the
+last bytes for its latency timer, and the host needs scheduling slack.
+"""
+
+from dataclasses import dataclass
+
+BITS_PER_BYTE = 10  # start + 8 data + stop
+
+
+@dataclass(frozen=True, slots=True)
+class LinkTiming:
+    baud: int
+    return_delay_s: float = 0.0  # per replying servo (Dynamixel factory default is 500 us)
+    turnaround_s: float = 100e-6  # servo processing before it answers (measured ~20..100 us)
+    adapter_latency_s: float = 1e-3  # FTDI latency_timer; 1 ms after the udev rule
+    margin_s: float = 1e-3  # host scheduling slack
+
+    def wire_s(self, n_bytes: int) -> float:
+        return n_bytes * BITS_PER_BYTE / self.baud
+
+    def budget_s(self, tx_bytes: int, rx_bytes: int, n_replies: int) -> float:
+        per_servo = self.return_delay_s + self.turnaround_s
+        return (self.wire_s(tx_bytes + rx_bytes) + n_replies * per_servo
+                + self.adapter_latency_s + self.margin_s)
+
+    def budget_ns(self, tx_bytes: int, rx_bytes: int, n_replies: int) -> int:
+        return int(self.budget_s(tx_bytes, rx_bytes, n_replies) * 1e9)
