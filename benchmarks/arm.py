@@ -83,11 +83,24 @@ def run(n: int) -> dict:
 
     rnea = _time(raw, states, repeat)
     ne = _time(lambda **s: ref.newton_euler(par, **s), states, max(1, repeat // 10))
+    # IK: cold from mid-range, and warm for a 1 mm move from the previous answer (tracking)
+    targets = [arm.tip_pose_b(s["q"])[1] for s in states[:200]]
+    cold, warm, reached = [], [], 0
+    for p in targets:
+        t0 = time.perf_counter_ns()
+        res = arm.ik_tip_b(p)
+        cold.append(time.perf_counter_ns() - t0)
+        reached += res.reached
+        t0 = time.perf_counter_ns()
+        arm.ik_tip_b(p + np.array([1e-3, 0.0, 0.0]), res.q)
+        warm.append(time.perf_counter_ns() - t0)
 
     w50, w99 = _pct(wrench)
     t50, t99 = _pct(wrench_tip)
     r50, r99 = _pct(rnea)
     n50, n99 = _pct(ne)
+    c50, c99 = _pct(cold)
+    k50, k99 = _pct(warm)
     return {
         "wrench_p50_us": round(w50, 3), "wrench_p99_us": round(w99, 3),
         "wrench_tip_p50_us": round(t50, 3), "wrench_tip_p99_us": round(t99, 3),
@@ -95,7 +108,11 @@ def run(n: int) -> dict:
         "ne_p50_us": round(n50, 3), "ne_p99_us": round(n99, 3),
         "ne_over_wrench_p50": round(n50 / w50, 1),
         "max_abs_diff_vs_ne": err,
+        "ik_cold_p50_us": round(c50, 1), "ik_cold_p99_us": round(c99, 1),
+        "ik_warm_p50_us": round(k50, 1), "ik_warm_p99_us": round(k99, 1),
+        "ik_reached": f"{reached}/{len(targets)}",
         "calls": len(wrench), "ne_calls": len(ne),
+        "loadavg_1min": round(os.getloadavg()[0], 2),  # the box is shared: read p99s with this
     }
 
 

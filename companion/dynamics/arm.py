@@ -72,8 +72,8 @@ def _inertia(mass: float, com: tuple, six: tuple) -> pin.Inertia:
 class IkStatus(enum.Enum):
     REACHED = "reached"  # tip within tolerance of the target, joints within limits
     OUT_OF_REACH = "out_of_reach"  # farther from joint 1 than the stretched arm: no iteration
-    NOT_REACHED = "not_reached"  # inside the reach sphere, but no pose within the joint limits
-    # found: `q` is the closest pose found
+    # inside the reach sphere, but no pose within the joint limits found; `q` is the closest
+    NOT_REACHED = "not_reached"
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,7 +89,9 @@ class IkResult:
 
 
 class ArmModel:
-    """One arm built from `ArmModelConfig`; the simulator builds its own with truth values."""
+    """One arm built from `ArmModelConfig`; the simulator builds its own with truth values
+    (`dataclasses.replace(cfg, link_mass_kg=..., p_b0_m=...)`). Holds preallocated buffers, so
+    one instance per thread."""
 
     def __init__(self, cfg: ArmModelConfig, gravity_mps2: float = 9.80665):
         problems = cfg.check()
