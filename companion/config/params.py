@@ -33,19 +33,32 @@ class VehicleModel:
 
 @config
 class EkfConfig:
-    gyro_noise: float = param(0.015, "rad/s", 1e-5, 1.0,
+    # Defaults tuned for the realism profile (docs: sim-profile.md): per-sample noise is the
+    # vibration sigma combined with the white-noise density at 250 Hz, e.g. gyro
+    # sqrt(0.02^2 + 2.4e-4^2 * 250) = 0.0204 rad/s, accel sqrt(0.3^2 + 2e-3^2 * 250) = 0.30 m/s^2.
+    gyro_noise: float = param(0.021, "rad/s", 1e-5, 1.0,
                               "gyro white noise per sample incl. vibration (PX4 EKF2_GYR_NOISE)")
-    accel_noise: float = param(0.35, "m/s^2", 1e-4, 5.0,
+    accel_noise: float = param(0.31, "m/s^2", 1e-4, 5.0,
                                "accel white noise per sample incl. vibration (EKF2_ACC_NOISE)")
-    gyro_bias_rw: float = param(1e-4, "rad/s^2/sqrt(Hz)", 0.0, 1.0, "gyro bias random walk")
-    accel_bias_rw: float = param(3e-3, "m/s^3/sqrt(Hz)", 0.0, 1.0, "accel bias random walk")
-    mocap_pos_std_m: float = param(0.0005, "m", 1e-5, 0.1, "mocap position noise")
-    mocap_att_std_rad: float = param(0.003, "rad", 1e-5, 0.5, "mocap attitude noise")
+    gyro_bias_rw: float = param(2e-5, "rad/s^2/sqrt(Hz)", 0.0, 1.0, "gyro bias random walk")
+    accel_bias_rw: float = param(2e-4, "m/s^3/sqrt(Hz)", 0.0, 1.0, "accel bias random walk")
+    mocap_pos_std_m: float = param(0.00025, "m", 1e-5, 0.1, "mocap position noise")
+    mocap_att_std_rad: float = param(0.002, "rad", 1e-5, 0.5, "mocap attitude noise (per axis)")
+    init_vel_std_mps: float = param(0.5, "m/s", 1e-4, 10.0,
+                                    "initial velocity uncertainty (velocity starts at 0)")
     init_gyro_bias_std: float = param(0.01, "rad/s", 0.0, 1.0, "initial gyro bias uncertainty")
-    init_accel_bias_std: float = param(0.1, "m/s^2", 0.0, 2.0, "initial accel bias uncertainty")
+    init_accel_bias_std: float = param(0.05, "m/s^2", 0.0, 2.0, "initial accel bias uncertainty")
     gate_sigma: float = param(5.0, "sigma", 1.0, 100.0, "innovation gate for mocap (test ratio)")
     history_s: float = param(0.1, "s", 0.01, 1.0,
                              "how far back a late mocap sample can be fused (rewind buffer)")
+    latency_compensation: bool = param(True, "",
+                                       desc="fuse mocap at its stamp (rewind and replay); off "
+                                            "fuses it as if taken now (ablation only)")
+    imu_gap_s: float = param(0.012, "s", 0.001, 1.0,
+                             "an IMU interval longer than this is counted as a gap")
+    max_extrapolation_s: float = param(0.05, "s", 0.0, 1.0,
+                                       "estimate() extrapolates at most this far past the latest "
+                                       "IMU sample; beyond it the estimate is unhealthy")
     mocap_timeout_s: float = param(0.5, "s", 0.01, 10.0,
                                    "no accepted mocap for this long: estimator unhealthy")
     max_pos_std_m: float = param(0.05, "m", 1e-4, 10.0,

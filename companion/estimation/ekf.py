@@ -1,0 +1,430 @@
+"""15-state error-state EKF (IMU prediction, mocap pose update) on filterpy, latency-compensated.
+
+Nominal state (plain floats, see `_NOM`): p_w, v_w, q_wb (w first), gyro bias b_g, accel bias b_a.
+filterpy's `ExtendedKalmanFilter` holds the 15-dim error state [δp, δv, δθ, δb_g, δb_a] with the
+attitude error in the body frame (q_true = q ⊗ Exp(δθ)); after every update the error is injected
+into the nominal state and reset to zero (multiplicative EKF).
+
+Latency: a mocap sample is stamped when it was taken and arrives ~6 ms later, after one or two
+newer IMU samples. Every IMU step stores a snapshot (nominal, P, the IMU sample that led to it);
+a late sample rewinds to the snapshot at/just before its stamp, propagates the remaining fraction
+of that IMU interval, fuses, then replays the newer IMU samples (their snapshots are rewritten).
+
+World z up, body FLU, accel is specific force (+g on z_b at rest, level). Pure and deterministic:
+time comes only from message stamps, nothing is random, nothing global.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from companion.config.params import EkfConfig
+from companion.estimation import quat
+from companion.msgs import Header, ImuSample, MocapPose, StateEstimate
+
+# error-state layout
+_P, _V, _TH, _BG, _BA = 0, 3, 6, 9, 12
+# nominal layout: p 0:3, v 3:6, q 6:10, b_g 10:13, b_a 13:16
+_NOM = 16
+_MEAS_IDX = (0, 1, 2, 6, 7, 8)  # error-state components the mocap pose observes
+
+
+def _flat(rows_cols: list[tuple[int, int]]) -> np.ndarray:
+    return np.array([r * 15 + c for r, c in rows_cols], dtype=np.intp)
+
+
+# Entries of F = I + Fc dt that change every step, in the order `predict_x` writes them.
+_F_IDX = _flat([(0, 3), (1, 4), (2, 5)]
+               + [(3 + i, 6 + j) for i in range(3) for j in range(3)]
+               + [(3 + i, 12 + j) for i in range(3) for j in range(3)]
+               + [(6, 7), (6, 8), (7, 6), (7, 8), (8, 6), (8, 7)]
+               + [(6, 9), (7, 10), (8, 11)])
+# Entries of Q (diagonal blocks plus the p-v cross term of the accel noise).
+_Q_IDX = _flat([(i, i) for i in range(15)] + [(i, i + 3) for i in range(3)]
+               + [(i + 3, i) for i in range(3)])
+
+
+@dataclass
+class EkfCounters:
+    accepted: int = 0  # mocap samples fused
+    gated: int = 0  # rejected by the innovation gate
+    invalid: int = 0  # flagged invalid, wrong body, non-finite or not a rotation
+    too_old: int = 0  # older than the rewind buffer or than the last fused sample
+    imu_gaps: int = 0  # IMU intervals longer than `imu_gap_s`
+    imu_rejected: int = 0  # IMU samples non-finite or not newer than the previous one
+    resets: int = 0  # pose reset to the measurement after gating for `mocap_timeout_s`
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+class _Snap:
+    """State right after `stamp_ns`, and the IMU sample used over the interval ending there."""
+
+    __slots__ = ("stamp_ns", "nom", "P", "gyro", "accel", "period_ns")
+
+    def __init__(self, stamp_ns: int, nom: tuple, P: np.ndarray, gyro: tuple, accel: tuple,
+                 period_ns: int):
+        self.stamp_ns = stamp_ns
+        self.nom = nom
+        self.P = P  # never mutated in place: filterpy and this module always build a new P
+        self.gyro = gyro
+        self.accel = accel
+        self.period_ns = period_ns  # length of the whole IMU interval the sample covers
+
+
+class ErrorStateKF(ExtendedKalmanFilter):
+    """filterpy EKF whose `predict_x` runs the nonlinear strapdown and sets the Jacobian F.
+
+    `u` of `predict` is (gyro_b, accel_b, dt_s, period_s): the sample, the step and the length of
+    the IMU interval the sample stands for (a step can be a fraction of it during a rewind).
+    """
+
+    def __init__(self, cfg: EkfConfig, gravity_mps2: float):
+        super().__init__(dim_x=15, dim_z=6)
+        self.nom: list[float] = [0.0] * _NOM
+        self.nom[6] = 1.0
+        self.g = float(gravity_mps2)
+        self._Fv = self.F.reshape(-1)  # views: F and Q are written in place, never replaced
+        self._Qv = self.Q.reshape(-1)
+        self._qa = cfg.accel_noise ** 2
+        self._qg = cfg.gyro_noise ** 2
+        self._qbg = cfg.gyro_bias_rw ** 2
+        self._qba = cfg.accel_bias_rw ** 2
+        self.Q[:] = 0.0
+        self.R = np.diag([cfg.mocap_pos_std_m ** 2] * 3 + [cfg.mocap_att_std_rad ** 2] * 3)
+        self.H = np.zeros((6, 15))
+        for row, col in enumerate(_MEAS_IDX):
+            self.H[row, col] = 1.0
+
+    def predict_x(self, u=0) -> None:
+        (gx, gy, gz), (fx, fy, fz), dt, period = u
+        n = self.nom
+        px, py, pz, vx, vy, vz, qw, qx, qy, qz, bgx, bgy, bgz, bax, bay, baz = n
+        wx, wy, wz = (gx - bgx) * dt, (gy - bgy) * dt, (gz - bgz) * dt  # rotation increment
+        ax, ay, az = fx - bax, fy - bay, fz - baz
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat.to_rotmat((qw, qx, qy, qz))
+        awx = r00 * ax + r01 * ay + r02 * az
+        awy = r10 * ax + r11 * ay + r12 * az
+        awz = r20 * ax + r21 * ay + r22 * az - self.g
+        h = 0.5 * dt * dt
+        n[0] = px + vx * dt + awx * h
+        n[1] = py + vy * dt + awy * h
+        n[2] = pz + vz * dt + awz * h
+        n[3] = vx + awx * dt
+        n[4] = vy + awy * dt
+        n[5] = vz + awz * dt
+        n[6:10] = quat.normalize(quat.mul((qw, qx, qy, qz), quat.exp((wx, wy, wz))))
+        # F = I + Fc dt: dv/dθ = -R[a]x dt, dv/db_a = -R dt, dθ/dθ = I - [ω dt]x, dθ/db_g = -I dt
+        self._Fv[_F_IDX] = (
+            dt, dt, dt,
+            (r02 * ay - r01 * az) * dt, (r00 * az - r02 * ax) * dt, (r01 * ax - r00 * ay) * dt,
+            (r12 * ay - r11 * az) * dt, (r10 * az - r12 * ax) * dt, (r11 * ax - r10 * ay) * dt,
+            (r22 * ay - r21 * az) * dt, (r20 * az - r22 * ax) * dt, (r21 * ax - r20 * ay) * dt,
+            -r00 * dt, -r01 * dt, -r02 * dt, -r10 * dt, -r11 * dt, -r12 * dt,
+            -r20 * dt, -r21 * dt, -r22 * dt,
+            wz, -wy, -wz, wx, wy, -wx,
+            -dt, -dt, -dt)
+        # The per-sample noise σ of one IMU sample is spread over its interval as a density
+        # σ²·period, so a rewound interval split in two pieces adds up to the same variance.
+        qa = self._qa * period * dt
+        qg = self._qg * period * dt
+        qbg = self._qbg * dt
+        qba = self._qba * dt
+        qp = 0.25 * qa * dt * dt
+        qpv = 0.5 * qa * dt
+        self._Qv[_Q_IDX] = (qp, qp, qp, qa, qa, qa, qg, qg, qg, qbg, qbg, qbg, qba, qba, qba,
+                            qpv, qpv, qpv, qpv, qpv, qpv)
+
+    def update(self, z, HJacobian, Hx, R=None, args=(), hx_args=(), residual=np.subtract):
+        """filterpy's `update` (same algebra, Joseph form, same attributes), with one change: the
+        6x6 innovation inverse uses numpy instead of `scipy.linalg.inv`, which measured ~1 ms
+        per call on this shared 2-core box (OpenBLAS threads contending) against ~5 µs.
+        `tests/component/test_ekf.py` checks it against the base class to 1e-12."""
+        R = self.R if R is None else R
+        H = HJacobian(self.x, *args)
+        PHT = self.P @ H.T
+        self.S = H @ PHT + R
+        self.SI = np.linalg.inv(self.S)
+        self.K = PHT @ self.SI
+        self.y = residual(z, Hx(self.x, *hx_args))
+        self.x = self.x + self.K @ self.y
+        I_KH = self._I - self.K @ H
+        self.P = I_KH @ self.P @ I_KH.T + self.K @ R @ self.K.T
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+        self.z = z.copy()
+        self.x_post = self.x.copy()
+        self.P_post = self.P.copy()
+
+    def symmetrize(self) -> None:
+        P = self.P
+        self.P = (P + P.T) * 0.5  # a new array: snapshots may hold the old one
+
+    def hjacobian(self, _x) -> np.ndarray:
+        return self.H
+
+    def hx(self, x) -> np.ndarray:
+        return self.H @ x
+
+
+class Ekf:
+    """The estimator the pipeline drives: IMU samples in, mocap poses in, estimates out."""
+
+    def __init__(self, cfg: EkfConfig, gravity_mps2: float):
+        self.cfg = cfg
+        self.kf = ErrorStateKF(cfg, gravity_mps2)
+        self.counters = EkfCounters()
+        self._gate2 = cfg.gate_sigma ** 2
+        self._R_diag = (cfg.mocap_pos_std_m ** 2,) * 3 + (cfg.mocap_att_std_rad ** 2,) * 3
+        self._hist_ns = round(cfg.history_s * 1e9)
+        self._gap_ns = round(cfg.imu_gap_s * 1e9)
+        self._timeout_ns = round(cfg.mocap_timeout_s * 1e9)
+        self._max_extrap_ns = round(cfg.max_extrapolation_s * 1e9)
+        self._P0 = np.diag([cfg.mocap_pos_std_m ** 2] * 3 + [cfg.init_vel_std_mps ** 2] * 3
+                           + [cfg.mocap_att_std_rad ** 2] * 3
+                           + [cfg.init_gyro_bias_std ** 2] * 3
+                           + [cfg.init_accel_bias_std ** 2] * 3)
+        self._hist: list[_Snap] = []
+        self._pre_init: list[tuple[int, tuple, tuple, int]] = []  # IMU seen before the first pose
+        self._initialised = False
+        self._t_ns = 0  # time of the current state
+        self._imu_ns: int | None = None  # stamp of the latest IMU sample
+        self._gyro: tuple = (0.0, 0.0, 0.0)
+        self._accel: tuple = (0.0, 0.0, gravity_mps2)
+        self._period_ns = 0
+        self._last_fused_ns: int | None = None  # stamp of the latest fused (or reset) pose
+        self._last_accept_ns: int | None = None
+        self._held: tuple | None = None  # a pose newer than the newest IMU sample
+        self.last_test_ratio = 0.0  # largest per-axis innovation test ratio of the last pose
+
+    # ------------------------------------------------------------------ inputs
+    def on_imu(self, msg: ImuSample) -> None:
+        t = msg.header.stamp_ns
+        g, a = msg.gyro_b, msg.accel_b
+        if not (_finite3(g) and _finite3(a)) or (self._imu_ns is not None and t <= self._imu_ns):
+            self.counters.imu_rejected += 1
+            return
+        period = t - self._imu_ns if self._imu_ns is not None else 0
+        if period > self._gap_ns:
+            self.counters.imu_gaps += 1
+        self._imu_ns, self._gyro, self._accel, self._period_ns = t, g, a, period
+        if not self._initialised:
+            self._pre_init.append((t, g, a, period))
+            if len(self._pre_init) > 64:
+                del self._pre_init[0]
+            return
+        if t <= self._t_ns:  # only right after initialising from a pose newer than the IMU
+            return
+        self._step(t, g, a, period)
+        held = self._held
+        if held is not None and held[0] <= t:
+            self._held = None
+            self._fuse_at(*held)
+
+    def on_mocap(self, msg: MocapPose) -> bool:
+        """Fuse a pose at its stamp. True if fused now; False if invalid, too old, gated, or held
+        because it is newer than the newest IMU sample (then fused, or gated, when the IMU passes
+        its stamp; the counters tell)."""
+        if not self._valid(msg):
+            self.counters.invalid += 1
+            return False
+        q_m = quat.canonical(quat.normalize(msg.q_wb))
+        p_m = msg.p_w
+        stamp = msg.header.stamp_ns
+        if not self._initialised:
+            self._initialise(stamp, p_m, q_m)
+            return True
+        if self._last_fused_ns is not None and stamp <= self._last_fused_ns:
+            self.counters.too_old += 1
+            return False
+        if self.cfg.latency_compensation and stamp > self._t_ns:
+            # newer than every IMU sample (mocap faster than the IMU link): hold it until the
+            # IMU passes its stamp rather than extrapolating on stale rates
+            if self._held is not None:
+                self.counters.too_old += 1  # superseded before it could be fused
+            self._held = (stamp, p_m, q_m)
+            return False
+        return self._fuse_at(stamp, p_m, q_m)
+
+    def _fuse_at(self, stamp: int, p_m, q_m) -> bool:
+        # ablation switch: without compensation the pose is fused as if it were taken now
+        t_m = stamp if self.cfg.latency_compensation else self._t_ns
+        hist = self._hist
+        i = len(hist) - 1
+        while i >= 0 and hist[i].stamp_ns > t_m:
+            i -= 1
+        if i < 0:
+            self.counters.too_old += 1
+            return False
+        kf = self.kf
+        base = hist[i]
+        kf.nom = list(base.nom)
+        kf.P = base.P
+        if t_m > base.stamp_ns:
+            # the fraction of the next IMU interval up to the pose's stamp
+            nxt = hist[i + 1]
+            self._predict(nxt.gyro, nxt.accel, t_m - base.stamp_ns, nxt.period_ns)
+        accepted = self._fuse(p_m, q_m)
+        if not accepted and self._last_accept_ns is not None \
+                and stamp - self._last_accept_ns > self._timeout_ns:
+            # gated for longer than the timeout: the filter, not the mocap, is likely wrong
+            self._reset_pose(p_m, q_m)
+            self.counters.resets += 1
+            accepted = True
+        if not accepted:
+            last = hist[-1]
+            kf.nom, kf.P = list(last.nom), last.P
+            return False
+        self._last_fused_ns = self._last_accept_ns = stamp
+        if t_m == base.stamp_ns:
+            j = i
+            base.nom, base.P = tuple(kf.nom), kf.P
+        else:
+            j = i + 1
+            nxt = hist[j]
+            hist.insert(j, _Snap(t_m, tuple(kf.nom), kf.P, nxt.gyro, nxt.accel, nxt.period_ns))
+        for k in range(j + 1, len(hist)):  # replay the newer IMU samples
+            s = hist[k]
+            self._predict(s.gyro, s.accel, s.stamp_ns - hist[k - 1].stamp_ns, s.period_ns)
+            s.nom, s.P = tuple(kf.nom), kf.P
+        return True
+
+    # ------------------------------------------------------------------ outputs
+    @property
+    def initialised(self) -> bool:
+        return self._initialised
+
+    @property
+    def healthy(self) -> bool:
+        return self._healthy_at(self._t_ns)
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """A copy of the 15x15 error-state covariance at the latest IMU time."""
+        return self.kf.P.copy()
+
+    def pos_std_m(self) -> float:
+        d = self.kf.P.diagonal()
+        return math.sqrt(max(d[0], d[1], d[2]))
+
+    def estimate(self, t_ns: int, stamp: Header) -> StateEstimate | None:
+        """The state at t_ns, extrapolated from the latest IMU sample (at most
+        `max_extrapolation_s`; beyond that the estimate is flagged unhealthy)."""
+        if not self._initialised:
+            return None
+        dt_ns = min(max(t_ns - self._t_ns, 0), self._max_extrap_ns)
+        dt = dt_ns * 1e-9
+        n = self.kf.nom
+        bg, ba = n[10:13], n[13:16]
+        g, f = self._gyro, self._accel
+        w = (g[0] - bg[0], g[1] - bg[1], g[2] - bg[2])
+        q = tuple(n[6:10])
+        aw = quat.rotate(q, (f[0] - ba[0], f[1] - ba[1], f[2] - ba[2]))
+        aw = (aw[0], aw[1], aw[2] - self.kf.g)
+        h = 0.5 * dt * dt
+        p = tuple(n[i] + n[i + 3] * dt + aw[i] * h for i in range(3))
+        v = tuple(n[i + 3] + aw[i] * dt for i in range(3))
+        if dt > 0.0:
+            q = quat.normalize(quat.mul(q, quat.exp((w[0] * dt, w[1] * dt, w[2] * dt))))
+        imu_fresh = t_ns - self._t_ns <= self._max_extrap_ns
+        age = (t_ns - self._last_accept_ns) * 1e-9 if self._last_accept_ns is not None else math.inf
+        return StateEstimate(
+            header=stamp, p_w=p, v_w=v, q_wb=quat.canonical(q), omega_b=w,
+            bias_gyro_b=tuple(bg), bias_accel_b=tuple(ba), pos_std_m=self.pos_std_m(),
+            healthy=imu_fresh and self._healthy_at(t_ns), mocap_age_s=age)
+
+    # ------------------------------------------------------------------ internals
+    def _healthy_at(self, t_ns: int) -> bool:
+        return (self._initialised and self._last_accept_ns is not None
+                and t_ns - self._last_accept_ns <= self._timeout_ns
+                and self.pos_std_m() <= self.cfg.max_pos_std_m)
+
+    def _valid(self, msg: MocapPose) -> bool:
+        if not msg.valid or msg.body_id != self.cfg.mocap_body_id:
+            return False
+        if not (_finite3(msg.p_w) and all(math.isfinite(c) for c in msg.q_wb)):
+            return False
+        return abs(quat.norm(msg.q_wb) - 1.0) < 0.01  # a corrupt pose, not a rotation
+
+    def _initialise(self, t_m: int, p_m, q_m) -> None:
+        kf = self.kf
+        kf.nom = [*p_m, 0.0, 0.0, 0.0, *q_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        kf.P = self._P0.copy()
+        kf.x[:] = 0.0
+        self._initialised = True
+        self._t_ns = t_m
+        self._last_fused_ns = self._last_accept_ns = t_m
+        self.counters.accepted += 1
+        g, a, period = self._gyro, self._accel, self._period_ns
+        self._hist = [_Snap(t_m, tuple(kf.nom), kf.P, g, a, period)]
+        for t, g, a, period in self._pre_init:  # IMU samples taken after the pose
+            if t > t_m:
+                self._step(t, g, a, period)
+        self._pre_init.clear()
+
+    def _predict(self, gyro, accel, dt_ns: int, period_ns: int) -> None:
+        dt = dt_ns * 1e-9
+        self.kf.predict(u=(gyro, accel, dt, max(period_ns, dt_ns) * 1e-9))
+        self.kf.symmetrize()
+
+    def _step(self, t: int, g, a, period: int) -> None:
+        self._predict(g, a, t - self._t_ns, period)
+        self._t_ns = t
+        hist = self._hist
+        hist.append(_Snap(t, tuple(self.kf.nom), self.kf.P, g, a, period))
+        horizon = t - self._hist_ns
+        while len(hist) > 2 and hist[1].stamp_ns <= horizon:
+            del hist[0]
+
+    def _fuse(self, p_m, q_m) -> bool:
+        """Gate and fuse a pose into the filter's current state; False if gated."""
+        kf = self.kf
+        n = kf.nom
+        q = (n[6], n[7], n[8], n[9])
+        r = quat.log(quat.mul(quat.conj(q), q_m))  # antipodal-safe: the shortest rotation
+        y = (p_m[0] - n[0], p_m[1] - n[1], p_m[2] - n[2], r[0], r[1], r[2])
+        d = kf.P.diagonal()
+        # PX4-style test ratio per axis: innov² / (gate² · innov_var); any > 1 rejects
+        ratio = max(y[k] * y[k] / (self._gate2 * (d[i] + self._R_diag[k]))
+                    for k, i in enumerate(_MEAS_IDX))
+        self.last_test_ratio = ratio
+        if ratio > 1.0:
+            self.counters.gated += 1
+            return False
+        kf.update(np.array(y).reshape(6, 1), kf.hjacobian, kf.hx)  # Joseph form inside
+        self._inject()
+        self.counters.accepted += 1
+        return True
+
+    def _inject(self) -> None:
+        kf = self.kf
+        dx = kf.x[:, 0].tolist()
+        n = kf.nom
+        for i in range(6):
+            n[i] += dx[i]
+        n[6:10] = quat.normalize(quat.mul((n[6], n[7], n[8], n[9]), quat.exp(dx[6:9])))
+        for i in range(6):
+            n[10 + i] += dx[9 + i]
+        kf.x[:] = 0.0
+        # The reset Jacobian I - [δθ/2]x is skipped: δθ is ~1e-3 rad, its effect ~1e-6 relative.
+        kf.symmetrize()
+
+    def _reset_pose(self, p_m, q_m) -> None:
+        """Take position and attitude from the pose; decorrelate them from the rest."""
+        kf = self.kf
+        kf.nom[0:3] = p_m
+        kf.nom[6:10] = q_m
+        P = kf.P.copy()
+        for i in _MEAS_IDX:
+            P[i, :] = 0.0
+            P[:, i] = 0.0
+            P[i, i] = self._P0[i, i]
+        kf.P = P
+
+
+def _finite3(v) -> bool:
+    return math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])
