@@ -31,6 +31,7 @@ class AerialController:
         self.int_p = [0.0, 0.0, 0.0]
         self.int_v = [0.0, 0.0, 0.0]
         self.prev_ev: list[float] | None = None
+        self.lead_lp: list[float] | None = None
 
     def update(self, dt: float, p_w: Vec3, v_w: Vec3, ref: RefSample,
                arm_force_w: Vec3 = (0.0, 0.0, 0.0)) -> tuple[Quat, float, Vec3]:
@@ -62,6 +63,8 @@ class AerialController:
         f = [m * a_cmd[0] + kd * ref.v_w[0] - arm_force_w[0],
              m * a_cmd[1] + kd * ref.v_w[1] - arm_force_w[1],
              m * (a_cmd[2] + self.g) - arm_force_w[2]]
+        if c.att_lead_s > 0.0:
+            self._lead(f, dt)
         f[2] = max(f[2], 0.1 * m * self.g)  # never ask to push down
         # tilt limit: keep the vertical component, shorten the horizontal one
         fh = math.hypot(f[0], f[1])
@@ -72,3 +75,22 @@ class AerialController:
         thrust = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
         q_sp = attitude_from_thrust_axis((f[0], f[1], f[2]), ref.yaw)
         return q_sp, thrust, (f[0], f[1], f[2])
+
+    def _lead(self, f: list[float], dt: float) -> None:
+        """Lead (1 + T s) / (1 + a T s) on the horizontal force, in place.
+
+        PX4's attitude loop is a P controller (rate_sp = MC_ROLL_P * error): the tilt follows the
+        setpoint with a lag of about 1/MC_ROLL_P, which is what limits the position loop's
+        bandwidth and so its disturbance rejection. The lead cancels most of that lag; its
+        high-frequency gain is limited to 1/a so sensor noise is not amplified without bound.
+        Written as x + (1/a - 1) (x - lowpass_{aT}(x)).
+        """
+        c = self.cfg
+        tau_lp = c.att_lead_ratio * c.att_lead_s
+        if self.lead_lp is None:
+            self.lead_lp = [f[0], f[1]]
+        k = dt / (tau_lp + dt)
+        gain = 1.0 / c.att_lead_ratio - 1.0
+        for i in range(2):
+            self.lead_lp[i] += k * (f[i] - self.lead_lp[i])
+            f[i] += gain * (f[i] - self.lead_lp[i])

@@ -144,7 +144,6 @@ class TickRecord:
     header: Header
     tick: int
     consumed: tuple[tuple[str, int], ...]  # (source, seq) in the order they were applied
-    compute_ns: int = 0  # wall time of the step, filled in by the driver (not by the core)
 
 
 @_msg
@@ -155,6 +154,7 @@ class Outputs:
     joint_goals: JointGoals | None
     estimate: StateEstimate | None
     debug: ControlDebug | None
+    record: TickRecord
     events: tuple[ModeEvent, ...] = field(default=())
 
 

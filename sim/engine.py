@@ -1,0 +1,182 @@
+"""The lockstep engine: physics at a fixed step, the companion's `Pipeline.step` at its tick, no
+wall clock anywhere in the loop, so a scenario and a seed give the same run bit for bit.
+
+Per physics step at time t: sensors due at t sample the truth and post their messages (with
+their modelled arrival time) to the mailbox; a tick due at t drains what has arrived and steps
+the pipeline; setpoints travel the MAVLink latency to the FCU; the FCU's rate loop runs when due;
+then the plant integrates to t + dt. The companion sees only the sensor messages and its own
+nominal parameters; the truth is read only by the recorder that feeds the metrics.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.core.mailbox import Mailbox
+from companion.core.pipeline import Pipeline
+from companion.msgs import Outputs
+from sim.fcu import Fcu
+from sim.noise import Normals, Uniforms
+from sim.scenario import Scenario
+from sim.sensors import Imu, Link, Mocap, Px4Attitude
+from sim.truth import Truth, draw_truth
+from sim.vehicle import Vehicle
+
+
+@dataclass
+class Trace:
+    """Per-tick record of truth, estimate and reference, for metrics and plots."""
+
+    t: list[float] = field(default_factory=list)
+    p_true: list[tuple] = field(default_factory=list)
+    v_true: list[tuple] = field(default_factory=list)
+    q_true: list[tuple] = field(default_factory=list)
+    p_est: list[tuple] = field(default_factory=list)
+    v_est: list[tuple] = field(default_factory=list)
+    q_est: list[tuple] = field(default_factory=list)
+    p_ref: list[tuple] = field(default_factory=list)
+    mode: list[str] = field(default_factory=list)
+    thrust_scale: list[float] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self.__dict__.items() if k != "mode"}
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    seed: int
+    truth: Truth
+    trace: Trace
+    occlusions_s: list[tuple[float, float]]
+    events: list
+    wall_s: float
+    tick_compute_ns: list[int]
+    fcu_failsafe: bool
+    counters: dict
+
+
+class LockstepSim:
+    def __init__(self, scenario: Scenario, seed: int,
+                 log: Callable[[object, int], None] | None = None):
+        self.sc = scenario
+        self.seed = seed
+        self.log = log
+        prof = scenario.profile
+        ss = np.random.SeedSequence(seed)
+        r_truth, r_veh, r_imu, r_att, r_mocap, r_link, r_fcu = (np.random.default_rng(s)
+                                                                 for s in ss.spawn(7))
+        self.truth = draw_truth(prof, r_truth)
+        st = scenario.header.start
+        self.vehicle = Vehicle(self.truth, prof.vehicle, Normals(r_veh), st.p_w,
+                               math.radians(st.yaw_deg))
+        link = Link(prof.link, Uniforms(r_link))
+        self.link = link
+        self.imu = Imu(prof.imu, self.truth, Normals(r_imu), link)
+        self.att = Px4Attitude(prof.attitude, Normals(r_att), link)
+        self.mocap = Mocap(prof.mocap, Normals(r_mocap), Uniforms(r_mocap),
+                           scenario.header.duration_s, scenario.companion.ekf.mocap_body_id)
+        hover = self.truth.mass_kg * prof.vehicle.gravity_mps2 / (
+            4 * self.truth.rotor_max_thrust_n)
+        self.fcu = Fcu(prof.fcu, hover)
+        self._fcu_noise = Normals(r_fcu)
+        self._fcu_sigma = self.imu.g_sigma
+        self.pipeline = Pipeline(scenario.companion)
+        self.mailbox = Mailbox()
+
+    def run(self) -> RunResult:
+        sc, prof = self.sc, self.sc.profile
+        dt_ns = round(1e9 / prof.physics_hz)
+        dt = dt_ns * 1e-9
+        n_steps = round(sc.header.duration_s * 1e9 / dt_ns)
+        tick_ns = sc.companion.tick_period_ns
+        fcu_period = 1e9 / prof.fcu.loop_hz
+        veh, fcu, imu, att, mocap = self.vehicle, self.fcu, self.imu, self.att, self.mocap
+        pipe, box, log, link = self.pipeline, self.mailbox, self.log, self.link
+        fnoise, fsig = self._fcu_noise, self._fcu_sigma
+        # sensor phases: IMU and attitude half a step after the tick grid, like a free-running FCU
+        next_imu = imu.period_ns // 2
+        next_att = att.period_ns // 2
+        next_tick = 0
+        next_fcu = 0.0
+        pending: list[tuple[int, int, object]] = []  # (arrival, n, setpoint) to the FCU
+        n_sp = 0
+        trace = Trace()
+        events = []
+        compute: list[int] = []
+        clock = time.perf_counter_ns
+        wall0 = time.perf_counter()
+        for k in range(n_steps):
+            t = k * dt_ns
+            if t >= next_imu:
+                box.put(imu.sample(t, veh))
+                next_imu += imu.period_ns
+            if t >= next_att:
+                box.put(att.sample(t, veh))
+                next_att += att.period_ns
+            if t >= mocap.next_ns:
+                m = mocap.sample(t, veh)
+                if m is not None:
+                    box.put(m)
+            if t >= next_tick:
+                inputs = box.drain(t)
+                c0 = clock()
+                out = pipe.step(t, inputs)
+                compute.append(clock() - c0)
+                if log is not None:
+                    for msg in inputs:
+                        log(msg, msg.header.recv_ns)
+                    _log_outputs(log, out, t)
+                if out.setpoint is not None:
+                    n_sp += 1
+                    heapq.heappush(pending, (t + link.delay_ns(), n_sp, out.setpoint))
+                events.extend(out.events)
+                self._record(trace, t, out)
+                next_tick += tick_ns
+            while pending and pending[0][0] <= t:
+                sp = heapq.heappop(pending)[2]
+                fcu.set_setpoint(sp.q_wb, sp.thrust, t * 1e-9)
+            if t >= next_fcu:
+                w = veh.w
+                gyro = (w[0] + fsig * fnoise(), w[1] + fsig * fnoise(), w[2] + fsig * fnoise())
+                fcu.update(t * 1e-9, att.q_est(veh), gyro)
+                next_fcu += fcu_period
+            veh.step(dt, fcu.u)
+        wall = time.perf_counter() - wall0
+        occl = [(a * 1e-9, b * 1e-9) for a, b in mocap.occlusions]
+        counters = {"ekf": self.pipeline.ekf.counters.as_dict(),
+                    "mailbox_dropped": box.dropped,
+                    "thrust_accepted": pipe.thrust.accepted,
+                    "thrust_rejected": pipe.thrust.rejected}
+        return RunResult(sc, self.seed, self.truth, trace, occl, events, wall, compute,
+                         fcu.failsafe, counters)
+
+    def _record(self, tr: Trace, t_ns: int, out: Outputs) -> None:
+        veh = self.vehicle
+        est = out.estimate
+        tr.t.append(t_ns * 1e-9)
+        tr.p_true.append(veh.body_origin_w())
+        tr.v_true.append(veh.body_origin_velocity_w())
+        tr.q_true.append(veh.q)
+        nan3 = (math.nan,) * 3
+        tr.p_est.append(est.p_w if est else nan3)
+        tr.v_est.append(est.v_w if est else nan3)
+        tr.q_est.append(est.q_wb if est else (math.nan,) * 4)
+        tr.p_ref.append(out.debug.p_ref_w if out.debug else nan3)
+        tr.mode.append(self.pipeline.modes.mode)
+        tr.thrust_scale.append(self.pipeline.thrust.scale)
+
+
+def _log_outputs(log: Callable[[object, int], None], out: Outputs, t_ns: int) -> None:
+    log(out.record, t_ns)
+    for msg in (out.estimate, out.setpoint, out.joint_goals, out.debug):
+        if msg is not None:
+            log(msg, t_ns)
+    for ev in out.events:
+        log(ev, t_ns)
