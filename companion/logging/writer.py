@@ -95,6 +95,18 @@ def metadata_records(metadata: Mapping[str, Any]) -> dict[str, dict[str, str]]:
     return records
 
 
+def _parts(out: msgs.Outputs) -> list[Any]:
+    """The messages inside an Outputs, in field order (generic: Outputs grows with the core)."""
+    items: list[Any] = []
+    for f in dataclasses.fields(out):
+        v = getattr(out, f.name)
+        if isinstance(v, tuple):
+            items.extend(v)
+        elif v is not None:
+            items.append(v)
+    return items
+
+
 class McapLog:
     """An MCAP log file written from its own thread.
 
@@ -229,11 +241,7 @@ class McapLog:
                 n = 0
                 while queue:
                     msg, log_time = queue.popleft()
-                    if type(msg) is msgs.Outputs:
-                        items: tuple = (msg.setpoint, msg.joint_goals, msg.estimate, msg.debug,
-                                        *msg.events)
-                    else:
-                        items = (msg,)
+                    items = _parts(msg) if type(msg) is msgs.Outputs else (msg,)
                     for m in items:
                         if m is None:
                             continue
