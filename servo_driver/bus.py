@@ -208,12 +208,20 @@ class Bus:
         return t_send, got
 
     def _strip_echo(self, tx: bytes, deadline: int, got: dict) -> None:
-        # an adapter without echo suppression hands our own frame back first
-        data = self.port.read(len(tx), max(0, deadline - self.clock()) * 1e-9)
-        if data[: len(tx)] == tx:
-            data = data[len(tx) :]
+        # an adapter without echo suppression hands our own frame back, possibly behind late
+        # bytes of an earlier cycle: remove the echo wherever it sits, parse the rest
+        data = b""
+        while tx not in data:
+            left = deadline - self.clock()
+            chunk = self.port.read(len(tx) - len(data) if len(data) < len(tx) else 1,
+                                   left * 1e-9) if left > 0 else b""
+            if not chunk:
+                self.counters.echo_mismatch += 1
+                break
+            data += chunk
         else:
-            self.counters.echo_mismatch += 1
+            k = data.index(tx)
+            data = data[:k] + data[k + len(tx) :]
         self._absorb(data, self._seq, got)
 
     def _absorb(self, data: bytes, seq: int | None, got: dict[int, Status]) -> None:

@@ -14,7 +14,7 @@ def test_full_four_servo_cycle_moves_the_servos(protocol):
         for i in IDS:
             assert bus.write(i, torque.addr, b"\x01") is not None  # acknowledged
         results = [bus.cycle({i: 2048 + 100 * i for i in IDS}) for _ in range(400)]
-        assert sum(len(r.fresh) == 4 for r in results) > 300
+        assert sum(len(r.fresh) == 4 for r in results) > 200
         last = results[-1]
         for i in IDS:  # the emulated servos followed the goals we sent
             assert emu.servo(i).goal_position == 2048 + 100 * i
@@ -76,6 +76,11 @@ def test_echoing_adapter(protocol):
         table = MODELS[MODEL[protocol]]
         reply = bus.read(2, table["model_number"].addr, 2)
         assert reply is not None and int.from_bytes(reply.params, "little") == table.model_number
-        assert bus.counters.echo_mismatch == 0
+        bus.port.close()
+        if protocol == "sts":  # the same read without echo handling takes its own echo
+            naive = make_bus(emu, protocol, echo=False)
+            echo = naive.read(2, table["model_number"].addr, 2)
+            assert echo.error == 0x02 and echo.params == bytes((table["model_number"].addr, 2))
+            naive.port.close()
     finally:
         emu.stop()

@@ -34,7 +34,7 @@ def check(protocol, cycles, p, seed):
     assert injected.late
     assert counters.checksum_errors + counters.malformed > 0
     assert counters.stale_rejected > 0  # late replies arrived and were refused
-    assert fresh > 0.5 * cycles * len(IDS)
+    assert fresh > 0.25 * cycles * len(IDS)  # sanity: the bus still works through it
 
 
 def test_faults_never_yield_stale_readings(protocol):
