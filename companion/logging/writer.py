@@ -47,7 +47,7 @@ RUN_RECORD = "run"  # metadata record that collects the scalar metadata entries
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}
 _POLL_S = 0.01  # the writer thread drains the queue at least this often
-_YIELD_EVERY = 64  # messages between voluntary GIL releases of the writer thread
+_YIELD_EVERY = 16  # messages between voluntary GIL releases (~0.15 ms) of the writer thread
 
 
 @dataclasses.dataclass(frozen=True)

@@ -344,6 +344,7 @@ def test_kill_9_loses_at_most_one_flush_period(tmp_path):
     assert got, "nothing recovered"
     last_logged = t_kill - t0  # upper bound of the log time of the last write()
     lost_s = (last_logged - got[-1][1]) / 1e9
+    print(f"kill -9: lost {lost_s:.3f} s of {last_logged / 1e9:.2f} s")
     assert lost_s <= 1.0, f"lost {lost_s:.3f} s"
     assert got[-1][1] >= 1.5e9  # the run really logged for more than one flush period
     ticks = [m.tick for t, _, m in got if t == "/tick"]
