@@ -103,6 +103,7 @@ class Bus:
         horizon_s: float = 0.5,
         echo: bool = False,
         reconnect_interval_s: float = 0.2,
+        setup_slack_s: float = 0.01,
         clock=time.monotonic_ns,
     ) -> None:
         self.port, self.table, self.ids = port, table, tuple(ids)
@@ -112,6 +113,7 @@ class Bus:
         self.horizon_ns = int(horizon_s * 1e9)
         self.reconnect_interval_ns = int(reconnect_interval_s * 1e9)
         self.clock = clock
+        self.setup_slack_ns = int(setup_slack_s * 1e9)  # setup is not real-time: be patient
         self.counters = Counters()
         self.last_error: str | None = None
         first, last = table.extra["feedback"]
@@ -162,25 +164,31 @@ class Bus:
     def read(self, dev_id: int, addr: int, length: int) -> Status | None:
         return self.request(self.codec.read(dev_id, addr, length), dev_id, length)
 
-    def write(self, dev_id: int, addr: int, data: bytes, ack: bool = True) -> Status | None:
+    def write(self, dev_id: int, addr: int, data: bytes, ack: bool = True,
+              attempts: int = 3) -> Status | None:
         frame = self.codec.write(dev_id, addr, data)
         if not ack:
             with self._lock:
                 self._ensure_open()
                 self.port.write(frame)
             return None
-        return self.request(frame, dev_id, 0)
+        return self.request(frame, dev_id, 0, attempts)
 
-    def request(self, frame: bytes, dev_id: int, length: int) -> Status | None:
-        """One request expecting one status of ``length`` data bytes; None on timeout.
-        Raises PortGone if the port fails (setup code should see that)."""
-        with self._lock:
-            self._ensure_open()
-            _, got = self._transact(frame, [(dev_id, length)])
-            return got.get(dev_id)
+    def request(self, frame: bytes, dev_id: int, length: int, attempts: int = 1) -> Status | None:
+        """Request one status of ``length`` data bytes, outside the control loop (so it may
+        retry, with a patient deadline); None if every attempt timed out. Raises PortGone if
+        the port fails: setup code should see that."""
+        for _ in range(max(1, attempts)):
+            with self._lock:
+                self._ensure_open()
+                _, got = self._transact(frame, [(dev_id, length)], self.setup_slack_ns)
+            if dev_id in got:
+                return got[dev_id]
+        return None
 
     # ---- machinery -------------------------------------------------------------------
-    def _transact(self, tx: bytes, expect: list[tuple[int, int]]) -> tuple[int, dict[int, Status]]:
+    def _transact(self, tx: bytes, expect: list[tuple[int, int]],
+                  slack_ns: int = 0) -> tuple[int, dict[int, Status]]:
         self._absorb(self.port.take_waiting(), seq=None, got={})  # late bytes retire entries
         now = self.clock()
         while self._owed and now - self._owed[0].t_ns > self.horizon_ns:
@@ -191,7 +199,7 @@ class Bus:
         self._owed.extend(_Owed(seq, i, n, t_send) for i, n in expect)
         self.port.write(tx)
         rx_bytes = sum(self.codec.status_size(n) for _, n in expect)
-        deadline = t_send + self.timing.budget_ns(len(tx), rx_bytes, len(expect))
+        deadline = t_send + self.timing.budget_ns(len(tx), rx_bytes, len(expect)) + slack_ns
         got: dict[int, Status] = {}
         if self.echo:
             self._strip_echo(tx, deadline, got)
