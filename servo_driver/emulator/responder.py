@@ -34,7 +34,7 @@ def respond_sts(inst: Instruction, servos: dict[int, EmulatedServo], sample: Sam
         for s in [t for t in targets if t is not None]:
             s.write(p[0], p[1:])
             if inst.id != BROADCAST_ID and s.get("status_return_level") >= 1:
-                out.append(status(s))
+                out.append((inst.id, sts.encode_status(Status(inst.id, s.get("status")))))
         return out
     if inst.inst == sts.SYNC_WRITE and len(p) >= 2 and p[1] > 0:
         addr, n = p[0], p[1]
@@ -86,7 +86,7 @@ def respond_dxl(inst: Instruction, servos: dict[int, EmulatedServo], sample: Sam
         for s in [t for t in targets if t is not None]:
             err = s.write(_u16(p, 0), p[2:])
             if inst.id != BROADCAST_ID and s.get("status_return_level") >= 2:
-                out.append(status(s, err))
+                out.append((inst.id, dxl.encode_status(Status(inst.id, err))))  # the old id
         return out
     if inst.inst == dxl.REBOOT and inst.id in servos:
         s = servos[inst.id]
