@@ -11,17 +11,21 @@ which the driver keeps in log-time order, so file order is the order replay want
 from __future__ import annotations
 
 import dataclasses
+import io
 import os
 import struct
+import zlib
 from collections.abc import Callable, Iterator
 from typing import IO, Any
 
 import orjson
 import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.records import Attachment, Channel, DataEnd, Message, Metadata, Schema
+from mcap.opcode import Opcode
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Message, Metadata, Schema
 from mcap.records import Header as McapHeader
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import CompressionType, Writer
 
 from companion.logging import codec, schemas
@@ -36,15 +40,56 @@ _TAIL_ERRORS = (McapError, ValueError, struct.error, EOFError, IndexError, Runti
                 zstandard.ZstdError)
 
 
+_OP_LEN = struct.Struct("<BQ")
+_MSG_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def _chunk_records(chunk: Chunk) -> Iterator[Any]:
+    """The records inside a chunk. Messages are cut out with one struct call each: the mcap
+    library's generic record reader costs about 7 us a message, which a 50x replay cannot pay."""
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        import lz4.frame
+
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise McapError(f"unsupported chunk compression {chunk.compression!r}")
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise CRCValidationError(expected=chunk.uncompressed_crc, actual=zlib.crc32(data),
+                                 record=chunk)
+    pos, end = 0, len(data)
+    op_len, msg_head = _OP_LEN.unpack_from, _MSG_HEAD.unpack_from
+    while pos < end:
+        opcode, length = op_len(data, pos)
+        body = pos + 9
+        pos = body + length
+        if opcode == Opcode.MESSAGE:
+            ch, seq, log_time, pub_time = msg_head(data, body)
+            yield Message(channel_id=ch, sequence=seq, log_time=log_time, publish_time=pub_time,
+                          data=data[body + 22:pos])
+        elif opcode == Opcode.CHANNEL:
+            yield Channel.read(ReadDataStream(io.BytesIO(data[body:pos])))
+        elif opcode == Opcode.SCHEMA:
+            yield Schema.read(ReadDataStream(io.BytesIO(data[body:pos])))
+
+
 def _records(f: IO[bytes], *, emit_chunks: bool = False) -> Iterator[Any]:
     """The data-section records of an MCAP stream, ending without an error at a truncation.
 
     Stops at DataEnd: the summary after it repeats schemas and channels and holds no messages.
+    A chunk is read whole before any of its records is yielded, so a torn chunk yields nothing.
     """
-    it = iter(StreamReader(f, emit_chunks=emit_chunks, validate_crcs=True).records)
+    it = iter(StreamReader(f, emit_chunks=True, validate_crcs=True).records)
     while True:
         try:
             rec = next(it)
+            if isinstance(rec, Chunk) and not emit_chunks:
+                inner = list(_chunk_records(rec))
+            else:
+                inner = None
         except StopIteration:
             return
         except _TAIL_ERRORS:
@@ -52,7 +97,10 @@ def _records(f: IO[bytes], *, emit_chunks: bool = False) -> Iterator[Any]:
             return
         if isinstance(rec, DataEnd):
             return
-        yield rec
+        if inner is None:
+            yield rec
+        else:
+            yield from inner
 
 
 @dataclasses.dataclass(frozen=True)

@@ -203,6 +203,10 @@ def test_same_writes_give_identical_content_whatever_the_chunking(tmp_path, item
     assert len(ca) == sum(expected_counts(items).values())
     assert ca == cb
     assert reader.read_metadata(a) == reader.read_metadata(b)
+    # our reader takes zstd and lz4 chunks alike
+    ra, rb = list(reader.read_log(a, viz=True)), list(reader.read_log(b, viz=True))
+    assert len(ra) == len(ca) and [x[:2] for x in ra] == [x[:2] for x in rb]
+    assert all(same(x[2], y[2]) for x, y in zip(ra, rb, strict=True))
 
 
 def test_outputs_are_logged_as_their_parts(tmp_path, items):
