@@ -235,6 +235,11 @@ class McapLog:
             writer.add_message(channels[topic], log_time, data, log_time, s)
             counts[topic] = counts.get(topic, 0) + 1
 
+        def flush() -> None:
+            writer.flush()
+            self._flushes += 1
+            self._bytes = self._file.tell()
+
         try:
             while True:
                 stopping = self._stopping
@@ -264,13 +269,17 @@ class McapLog:
                     n += 1
                     if n % _YIELD_EVERY == 0:
                         time.sleep(0)  # let the control thread have the GIL
+                        # a producer faster than this thread (lockstep sim) never empties the
+                        # queue: the flush deadline must be kept inside the drain too
+                        if time.monotonic() >= next_flush:
+                            flush()
+                            unflushed = False
+                            next_flush = time.monotonic() + period
                 now = time.monotonic()
                 if unflushed and now >= next_flush:
-                    writer.flush()
-                    self._flushes += 1
+                    flush()
                     unflushed = False
                     next_flush = now + period
-                    self._bytes = self._file.tell()
                 elif not unflushed:
                     next_flush = now + period  # the period runs from the first unflushed message
                 if stopping and not queue:

@@ -445,3 +445,25 @@ def test_unloggable_objects_are_dropped_not_fatal(tmp_path, items):
     stats = log.close()
     assert not stats.failed and stats.rejected == 1 and stats.dropped == 1
     assert [type(m) for _, _, m in reader.read_log(path)] == [type(items[0][0])]
+
+
+def test_flushes_keep_their_period_while_the_queue_never_empties(items):
+    # a producer faster than the (slowed) writer, as a lockstep sim is: the queue never drains,
+    # and the periodic flush that bounds a crash's loss must still happen
+    f = FailingFile(capacity=1 << 30, delay_s=0.002)
+    log = McapLog(f, META, LogConfig(chunk_size_bytes=4096, flush_period_s=0.1))
+    t_end = time.monotonic() + 0.6
+    i = 0
+    min_queued = None
+    while time.monotonic() < t_end:
+        for msg, t in items[i % len(items):i % len(items) + 20]:
+            log.write(msg, t)
+        i += 20
+        time.sleep(0.001)
+        if i > 1000:
+            q = log.stats().queued
+            min_queued = q if min_queued is None else min(min_queued, q)
+    during = log.stats().flushes
+    log.close()
+    assert min_queued > 0  # the queue really never emptied
+    assert during >= 3
