@@ -201,6 +201,12 @@ class Bus:
         rx_bytes = sum(self.codec.status_size(n) for _, n in expect)
         deadline = t_send + self.timing.budget_ns(len(tx), rx_bytes, len(expect)) + slack_ns
         got: dict[int, Status] = {}
+        # the replies cannot be complete before their bytes crossed the wire and each servo
+        # turned around: one sleep to that point replaces a wake-up per reply
+        floor = t_send + self.timing.budget_ns(len(tx), rx_bytes, len(expect), slack=False)
+        pause = floor - self.clock()
+        if pause > 0:
+            time.sleep(pause * 1e-9)
         if self.echo:
             self._strip_echo(tx, deadline, got)
         waiting = {i: n for i, n in expect}

@@ -2,6 +2,7 @@
 then prints what it injected as one JSON line. Used by the benchmark and for manual tests."""
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import signal
@@ -44,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     with emu:
         print(f"READY {emu.path}", flush=True)
         done.wait()
-    print(json.dumps(dataclasses.asdict(emu.stats)), flush=True)
+    with contextlib.suppress(BrokenPipeError):  # the parent may have stopped listening
+        print(json.dumps(dataclasses.asdict(emu.stats)), flush=True)
     return 0
 
 

@@ -21,10 +21,12 @@ class LinkTiming:
     def wire_s(self, n_bytes: int) -> float:
         return n_bytes * BITS_PER_BYTE / self.baud
 
-    def budget_s(self, tx_bytes: int, rx_bytes: int, n_replies: int) -> float:
+    def budget_s(self, tx_bytes: int, rx_bytes: int, n_replies: int, slack: bool = True) -> float:
+        """Deadline for the last reply; ``slack=False`` gives the expected completion time
+        (no adapter latency, no host margin)."""
         per_servo = self.return_delay_s + self.turnaround_s
-        return (self.wire_s(tx_bytes + rx_bytes) + n_replies * per_servo
-                + self.adapter_latency_s + self.margin_s)
+        t = self.wire_s(tx_bytes + rx_bytes) + n_replies * per_servo
+        return t + (self.adapter_latency_s + self.margin_s if slack else 0.0)
 
-    def budget_ns(self, tx_bytes: int, rx_bytes: int, n_replies: int) -> int:
-        return int(self.budget_s(tx_bytes, rx_bytes, n_replies) * 1e9)
+    def budget_ns(self, tx_bytes: int, rx_bytes: int, n_replies: int, slack: bool = True) -> int:
+        return int(self.budget_s(tx_bytes, rx_bytes, n_replies, slack) * 1e9)
