@@ -95,10 +95,7 @@ class Fcu:
         cy = e_z[2] * e_z_d[0] - e_z[0] * e_z_d[2]
         cz = e_z[0] * e_z_d[1] - e_z[1] * e_z_d[0]
         dot = e_z[0] * e_z_d[0] + e_z[1] * e_z_d[1] + e_z[2] * e_z_d[2]
-        if dot > -0.99999:
-            qr = qnormalize((1.0 + dot, cx, cy, cz))
-        else:
-            qr = (0.0, 1.0, 0.0, 0.0)
+        qr = qnormalize((1.0 + dot, cx, cy, cz)) if dot > -0.99999 else (0.0, 1.0, 0.0, 0.0)
         qd_red = qmul(qr, q)
         # blend in the yaw with MC_YAW_WEIGHT
         qm = qmul(qconj(qd_red), qd)

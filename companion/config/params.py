@@ -13,7 +13,8 @@ Vec3 = tuple[float, float, float]
 
 @config
 class VehicleModel:
-    mass_kg: float = param(2.22, "kg", 0.5, 10.0, "chassis mass without the arm (paper: 2.4 kg all up)")
+    mass_kg: float = param(2.22, "kg", 0.5, 10.0,
+                           "chassis mass without the arm (paper: 2.4 kg all up)")
     arm_mass_kg: float = param(0.18, "kg", 0.0, 1.0,
                                "arm mass carried rigidly while no arm model is active")
     inertia_kgm2: Vec3 = param((0.025, 0.025, 0.045), "kg m^2", 1e-4, 1.0,
@@ -48,6 +49,10 @@ class EkfConfig:
                                     "initial velocity uncertainty (velocity starts at 0)")
     init_gyro_bias_std: float = param(0.01, "rad/s", 0.0, 1.0, "initial gyro bias uncertainty")
     init_accel_bias_std: float = param(0.05, "m/s^2", 0.0, 2.0, "initial accel bias uncertainty")
+    mocap_fuse_hz: float = param(120.0, "Hz", 0.0, 1000.0,
+                                 "fuse mocap at most this often (0 = every frame): each fusion "
+                                 "rewinds and replays the IMU, and half the 240 Hz frames give "
+                                 "the same accuracy at half the cost")
     gate_sigma: float = param(5.0, "sigma", 1.0, 100.0, "innovation gate for mocap (test ratio)")
     history_s: float = param(0.1, "s", 0.01, 1.0,
                              "how far back a late mocap sample can be fused (rewind buffer)")
@@ -70,20 +75,20 @@ class EkfConfig:
 class AerialConfig:
     """Cascaded position/velocity PID with reference feed-forward (paper IV-A)."""
 
-    kp_pos: Vec3 = param((1.6, 1.6, 2.0), "1/s", 0.0, 20.0, "position -> velocity gain")
+    kp_pos: Vec3 = param((3.0, 3.0, 4.0), "1/s", 0.0, 20.0, "position -> velocity gain")
     ki_pos: Vec3 = param((0.0, 0.0, 0.0), "1/s^2", 0.0, 20.0, "position integral gain")
-    kp_vel: Vec3 = param((3.2, 3.2, 4.0), "1/s", 0.0, 50.0, "velocity -> acceleration gain")
-    ki_vel: Vec3 = param((1.2, 1.2, 1.6), "1/s^2", 0.0, 50.0, "velocity integral gain")
+    kp_vel: Vec3 = param((6.0, 6.0, 8.0), "1/s", 0.0, 50.0, "velocity -> acceleration gain")
+    ki_vel: Vec3 = param((10.0, 10.0, 10.0), "1/s^2", 0.0, 50.0, "velocity integral gain")
     kd_vel: Vec3 = param((0.0, 0.0, 0.0), "", 0.0, 5.0, "velocity derivative gain")
     vel_int_limit_mps2: float = param(2.0, "m/s^2", 0.0, 10.0,
                                       "clamp of the velocity integrator's acceleration")
     max_vel_mps: float = param(1.5, "m/s", 0.05, 10.0, "limit of the commanded velocity")
     max_accel_mps2: float = param(4.0, "m/s^2", 0.1, 20.0, "limit of the horizontal command")
     max_tilt_deg: float = param(30.0, "deg", 1.0, 60.0, "tilt limit of the attitude setpoint")
-    att_lead_s: float = param(0.0, "s", 0.0, 1.0,
+    att_lead_s: float = param(0.12, "s", 0.0, 1.0,
                               "lead on the horizontal force to cancel PX4's attitude lag "
                               "(about 1/MC_ROLL_P); 0 = off")
-    att_lead_ratio: float = param(0.3, "", 0.05, 1.0,
+    att_lead_ratio: float = param(0.2, "", 0.05, 1.0,
                                   "pole/zero ratio of that lead (its high-frequency gain is 1/x)")
     rotor_drag_n_per_mps: float = param(0.3, "N/(m/s)", 0.0, 5.0,
                                         "nominal rotor drag compensated as feed-forward")

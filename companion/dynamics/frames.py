@@ -122,12 +122,13 @@ def attitude_from_thrust_axis(z_w: Vec3, yaw: float) -> Quat:
     zx, zy, zz = z_w
     n = math.sqrt(zx * zx + zy * zy + zz * zz)
     zx, zy, zz = zx / n, zy / n, zz / n
-    cx, cy = math.cos(yaw), math.sin(yaw)
-    # y_b = z_b x x_c, with x_c the heading direction in the horizontal plane
-    yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx
-    m = math.sqrt(yx * yx + yy * yy + yz * yz)
-    if m < 1e-9:  # thrust axis horizontal and along the heading: pick any y
-        yx, yy, yz, m = 0.0, 1.0, 0.0, 1.0
-    yx, yy, yz = yx / m, yy / m, yz / m
-    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx
+    # x_b = y_c x z_b with y_c the horizontal left of the heading: x_b stays in the vertical
+    # plane of the heading, so the yaw of the result is exactly `yaw`
+    ycx, ycy = -math.sin(yaw), math.cos(yaw)
+    xx, xy, xz = ycy * zz, -ycx * zz, ycx * zy - ycy * zx
+    m = math.sqrt(xx * xx + xy * xy + xz * xz)
+    if m < 1e-9:  # thrust axis horizontal and across the heading: pick any x
+        xx, xy, xz, m = 0.0, 0.0, 1.0, 1.0
+    xx, xy, xz = xx / m, xy / m, xz / m
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
     return qfrom_rotmat(((xx, yx, zx), (xy, yy, zy), (xz, yz, zz)))

@@ -57,6 +57,7 @@ class EkfCounters:
     imu_gaps: int = 0  # IMU intervals longer than `imu_gap_s`
     imu_rejected: int = 0  # IMU samples non-finite or not newer than the previous one
     resets: int = 0  # pose reset to the measurement after gating for `mocap_timeout_s`
+    decimated: int = 0  # skipped: closer to the previous fused sample than 1/mocap_fuse_hz
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -181,6 +182,8 @@ class Ekf:
         self._gate2 = cfg.gate_sigma ** 2
         self._R_diag = (cfg.mocap_pos_std_m ** 2,) * 3 + (cfg.mocap_att_std_rad ** 2,) * 3
         self._hist_ns = round(cfg.history_s * 1e9)
+        # 0.9: a frame that arrives a little early (jitter) is still taken
+        self._min_gap_ns = round(0.9e9 / cfg.mocap_fuse_hz) if cfg.mocap_fuse_hz > 0 else 0
         self._gap_ns = round(cfg.imu_gap_s * 1e9)
         self._timeout_ns = round(cfg.mocap_timeout_s * 1e9)
         self._max_extrap_ns = round(cfg.max_extrapolation_s * 1e9)
@@ -240,6 +243,9 @@ class Ekf:
             return True
         if self._last_fused_ns is not None and stamp <= self._last_fused_ns:
             self.counters.too_old += 1
+            return False
+        if self._last_fused_ns is not None and stamp - self._last_fused_ns < self._min_gap_ns:
+            self.counters.decimated += 1  # see EkfConfig.mocap_fuse_hz
             return False
         if self.cfg.latency_compensation and stamp > self._t_ns:
             # newer than every IMU sample (mocap faster than the IMU link): hold it until the

@@ -1,0 +1,118 @@
+"""`companion` command line.
+
+    companion sim [--scenario NAME] [--seed N] [--set KEY=VALUE ...] [--log FILE] [--plot FILE]
+                  [--json]
+    companion check-config FILE        validate a companion config file (field, value, reason)
+    companion params                   every parameter with its unit, bounds and meaning
+    companion scenarios                the scenarios the simulator knows
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import companion  # noqa: F401  (single-threaded BLAS before numpy loads)
+from companion.config.schema import ConfigError
+
+DEFAULT_SCENARIO = "waypoint-box"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="companion", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    s = sub.add_parser("sim", help="fly a scenario in the lockstep simulator")
+    s.add_argument("--scenario", default=DEFAULT_SCENARIO)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a companion parameter by dotted name (sim.KEY: the profile)")
+    s.add_argument("--log", type=Path, help="MCAP log file (default out/NAME-seedN.mcap)")
+    s.add_argument("--no-log", action="store_true", help="do not write a log")
+    s.add_argument("--plot", type=Path, help="PNG plot (default out/NAME-seedN.png)")
+    s.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+
+    c = sub.add_parser("check-config", help="validate a companion config file")
+    c.add_argument("file", type=Path)
+    sub.add_parser("params", help="list every parameter")
+    sub.add_parser("scenarios", help="list the simulator scenarios")
+
+    args = ap.parse_args(argv)
+    try:
+        return _COMMANDS[args.cmd](args)
+    except ConfigError as e:
+        print(f"companion: configuration refused: {e}", file=sys.stderr)
+        return 2
+
+
+def _sim(args) -> int:
+    from companion.app import run_sim
+
+    stem = f"out/{Path(args.scenario).stem}-seed{args.seed}"
+    log = None if args.no_log else (args.log or Path(stem + ".mcap"))
+    plot = args.plot or Path(stem + ".png")
+    out = run_sim(args.scenario, args.seed, args.overrides, log, plot)
+    m = out.metrics
+    if out.log_stats is not None and out.log_stats.failed:
+        print(f"companion: the log failed: {out.log_stats.error}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(_finite(m), sort_keys=True))
+    else:
+        print(f"scenario {m['scenario']}  seed {m['seed']}  ({m['duration_s']:.0f} s simulated, "
+              f"{m['sim_rtf']:.1f}x real time)")
+        print(f"  track error    avg {m['track_error_avg_m'] * 100:6.2f} cm   "
+              f"max {m['track_error_max_m'] * 100:6.2f} cm   rms "
+              f"{m['track_error_rms_m'] * 1000:5.2f} mm")
+        print(f"  EKF RMSE       pos {m['ekf_pos_rmse_m'] * 1000:6.3f} mm   "
+              f"vel {m['ekf_vel_rmse_mps'] * 100:6.3f} cm/s   att {m['ekf_att_rmse_deg']:.3f} deg")
+        print(f"  occlusion      {m['occlusions']} x, drift {m['occlusion_drift_m'] * 1000:.2f} mm")
+        print(f"  tick compute   p50 {m['tick_p50_us']:.0f} us   p99 {m['tick_p99_us']:.0f} us")
+        print(f"  log {m['log']}   plot {m.get('plot')}")
+    return 0
+
+
+def _check_config(args) -> int:
+    from companion.config.params import CompanionConfig
+    from companion.config.schema import load_file
+
+    load_file(CompanionConfig, args.file)
+    print(f"{args.file}: OK")
+    return 0
+
+
+def _params(args) -> int:
+    from companion.config.params import CompanionConfig
+    from companion.config.schema import describe
+
+    for p in describe(CompanionConfig):
+        bounds = "" if p["lo"] is None and p["hi"] is None else f"[{p['lo']}, {p['hi']}]"
+        print(f"{p['name']:36} {p['type']:18} {p['unit']:16} {bounds:18} {p['desc']}")
+    return 0
+
+
+def _scenarios(args) -> int:
+    from sim.scenario import list_scenarios
+
+    print("\n".join(list_scenarios()))
+    return 0
+
+
+def _finite(obj):
+    """JSON has no NaN: write null instead."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+_COMMANDS = {"sim": _sim, "check-config": _check_config, "params": _params,
+             "scenarios": _scenarios}
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+import companion  # noqa: F401  (single-threaded BLAS before numpy/scipy load)
