@@ -244,9 +244,11 @@ class Bus:
         rx = self._rx
         rx += data
         decode = self.codec.decode_status
+        # nothing longer than what is owed can be a reply: refuse long false headers at once
+        limit = max((e.length for e in self._owed), default=self._fb_len + self.phases)
         while rx:
             try:
-                status, used = decode(rx)
+                status, used = decode(rx, limit)
             except ChecksumError as exc:
                 self.counters.checksum_errors += 1
                 del rx[: exc.consumed]

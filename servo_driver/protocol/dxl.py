@@ -8,7 +8,7 @@ so the header ``FF FF FD 00`` can never appear inside a valid frame.
 
 from collections.abc import Iterable, Mapping, Sequence
 
-from .errors import ChecksumError, EncodeError, MalformedPacket
+from .errors import ChecksumError, EncodeError, MalformedPacket, ProtocolError
 from .packets import BROADCAST_ID, Instruction, Status
 
 PING, READ, WRITE, REG_WRITE, ACTION, FACTORY_RESET, REBOOT, CLEAR = (
@@ -199,8 +199,10 @@ def fast_status_size(n_servos: int, length: int) -> int:
     return 8 + n_servos * (length + 4)
 
 
-def decode(buf: bytes | bytearray | memoryview) -> tuple[Instruction | Status | None, int]:
-    """Decode the first frame in ``buf``: (packet or None if incomplete, bytes consumed)."""
+def decode(buf: bytes | bytearray | memoryview,
+           max_len: int = MAX_LEN) -> tuple[Instruction | Status | None, int]:
+    """Decode the first frame in ``buf``: (packet or None if incomplete, bytes consumed).
+    ``max_len`` bounds the LEN field, so noise that looks like a long frame is refused."""
     data = bytes(buf) if isinstance(buf, memoryview) else buf
     i = data.find(HEADER)
     if i < 0:
@@ -214,11 +216,16 @@ def decode(buf: bytes | bytearray | memoryview) -> tuple[Instruction | Status | 
     length = data[i + 5] | data[i + 6] << 8
     if not (dev_id <= MAX_ID or dev_id == BROADCAST_ID):
         raise MalformedPacket(f"ID {dev_id}", i + 1)
-    if not 3 <= length <= MAX_LEN:
-        raise MalformedPacket(f"LEN {length}", i + 1)
+    if not 3 <= length <= max_len:
+        raise MalformedPacket(f"LEN {length} outside 3..{max_len}", i + 1)
     end = i + 7 + length
     if len(data) < end:
-        return None, i
+        # a false header must not hide a complete frame behind it
+        try:
+            pkt, used = decode(data[i + 1 :], max_len)
+        except ProtocolError:
+            return None, i
+        return (pkt, i + 1 + used) if pkt is not None else (None, i)
     crc = crc16(data[i : end - 2])
     if crc != (data[end - 2] | data[end - 1] << 8):
         raise ChecksumError(f"CRC {data[end - 2]:02X}{data[end - 1]:02X} != {crc:04X}", i + 1)
@@ -239,14 +246,17 @@ def decode(buf: bytes | bytearray | memoryview) -> tuple[Instruction | Status | 
     return Status(dev_id, body[0], body[1:]), end
 
 
-def decode_status(buf: bytes | bytearray | memoryview) -> tuple[Status | None, int]:
-    """Like ``decode`` but an instruction frame (an echo) is skipped, returned as None."""
-    pkt, used = decode(buf)
+def decode_status(buf: bytes | bytearray | memoryview,
+                  max_params: int = MAX_LEN - 4) -> tuple[Status | None, int]:
+    """Like ``decode`` but an instruction frame (an echo) is skipped, returned as None.
+    ``max_params`` bounds the data bytes (stuffing may add up to a third more)."""
+    pkt, used = decode(buf, min(MAX_LEN, 4 + max_params + max_params // 3 + 1))
     return (pkt if isinstance(pkt, Status) else None), used
 
 
-def decode_instruction(buf: bytes | bytearray | memoryview) -> tuple[Instruction | None, int]:
-    pkt, used = decode(buf)
+def decode_instruction(buf: bytes | bytearray | memoryview,
+                       max_params: int = MAX_LEN - 3) -> tuple[Instruction | None, int]:
+    pkt, used = decode(buf, min(MAX_LEN, 3 + max_params + max_params // 3 + 1))
     return (pkt if isinstance(pkt, Instruction) else None), used
 
 

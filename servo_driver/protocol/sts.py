@@ -7,7 +7,7 @@ identical, which is why an echoed request parses as a valid status (see servo.md
 
 from collections.abc import Iterable, Mapping
 
-from .errors import ChecksumError, EncodeError, MalformedPacket
+from .errors import ChecksumError, EncodeError, MalformedPacket, ProtocolError
 from .packets import BROADCAST_ID, Instruction, Status
 
 PING, READ, WRITE, REG_WRITE, ACTION, RESET, REBOOT = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x08
@@ -84,7 +84,7 @@ def _bytes(*values: int) -> bytes:
         raise EncodeError(f"byte value out of range in {values}") from exc
 
 
-def _decode(buf: bytes | bytearray | memoryview) -> tuple[tuple[int, int, bytes] | None, int]:
+def _decode(buf, max_params: int) -> tuple[tuple[int, int, bytes] | None, int]:
     data = bytes(buf) if isinstance(buf, memoryview) else buf
     i = data.find(HEADER)
     if i < 0:
@@ -95,25 +95,38 @@ def _decode(buf: bytes | bytearray | memoryview) -> tuple[tuple[int, int, bytes]
     dev_id, length = data[i + 2], data[i + 3]
     if dev_id == 0xFF:
         return None, i + 1  # FF FF FF: the real header may start one byte later
-    if length < 2:
-        raise MalformedPacket(f"LEN {length} < 2", i + 1)
+    if length < 2 or length - 2 > max_params:
+        raise MalformedPacket(f"LEN {length} outside 2..{max_params + 2}", i + 1)
     end = i + 4 + length
     if len(data) < end:
-        return None, i
+        # a false header (noise, a truncated frame) must not hide a complete frame behind it
+        raw, used = _lookahead(data, i, max_params)
+        return (raw, used) if raw else (None, i)
     body = data[i + 2 : end - 1]
     if checksum(body) != data[end - 1]:
         raise ChecksumError(f"checksum {data[end - 1]:02X} != {checksum(body):02X}", i + 1)
     return (dev_id, data[i + 4], bytes(data[i + 5 : end - 1])), end
 
 
-def decode_status(buf: bytes | bytearray | memoryview) -> tuple[Status | None, int]:
-    """Decode the first status frame in ``buf``: (packet or None if incomplete, bytes consumed)."""
-    raw, used = _decode(buf)
+def _lookahead(data, i: int, max_params: int):
+    try:
+        raw, used = _decode(data[i + 1 :], max_params)
+    except ProtocolError:
+        return None, 0
+    return (raw, i + 1 + used) if raw else (None, 0)
+
+
+def decode_status(buf: bytes | bytearray | memoryview,
+                  max_params: int = 253) -> tuple[Status | None, int]:
+    """Decode the first status frame in ``buf``: (packet or None if incomplete, bytes consumed).
+    ``max_params`` bounds LEN, so noise that looks like a long frame is refused at once."""
+    raw, used = _decode(buf, max_params)
     return (Status(*raw) if raw else None), used
 
 
-def decode_instruction(buf: bytes | bytearray | memoryview) -> tuple[Instruction | None, int]:
-    raw, used = _decode(buf)
+def decode_instruction(buf: bytes | bytearray | memoryview,
+                       max_params: int = 253) -> tuple[Instruction | None, int]:
+    raw, used = _decode(buf, max_params)
     return (Instruction(*raw) if raw else None), used
 
 

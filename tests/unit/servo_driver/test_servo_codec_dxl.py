@@ -52,6 +52,26 @@ def test_instruction_round_trip(dev_id, inst, data):
     assert dxl.decode(frame) == (Instruction(dev_id, inst, data), len(frame))
 
 
+@given(st.binary(max_size=12), ids, risky, st.integers(1, 8))
+def test_garbage_before_and_chunked_feeding(junk, dev_id, data, chunk):
+    frame = dxl.encode_status(Status(dev_id, 0, data))
+    stream, buf, out = junk + frame, bytearray(), []
+    for k in range(0, len(stream), chunk):
+        buf += stream[k : k + chunk]
+        while True:
+            try:
+                pkt, used = dxl.decode_status(buf, max_params=40)
+            except ProtocolError as exc:
+                del buf[: exc.consumed]
+                continue
+            del buf[:used]
+            if pkt:
+                out.append(pkt)
+            elif not used:
+                break
+    assert out[-1] == Status(dev_id, 0, data)
+
+
 @given(st.binary(max_size=300))
 def test_arbitrary_bytes_raise_only_codec_errors(blob):
     buf = bytearray(blob)

@@ -56,14 +56,15 @@ def test_instruction_round_trip(dev_id, inst, data):
 
 @given(st.binary(max_size=12), ids, params, st.integers(1, 8))
 def test_garbage_before_and_chunked_feeding(junk, dev_id, data, chunk):
-    """Whatever precedes a frame and however the bytes are split, the frame comes out."""
+    """Whatever precedes a frame and however the bytes are split, the frame comes out: even
+    junk like FF FF 00 30 (a false header announcing a long frame) must not swallow it."""
     frame = sts.encode_status(Status(dev_id, 0, data))
     stream, buf, out = junk + frame, bytearray(), []
     for k in range(0, len(stream), chunk):
         buf += stream[k : k + chunk]
         while True:
             try:
-                pkt, used = sts.decode_status(buf)
+                pkt, used = sts.decode_status(buf, max_params=60)
             except ProtocolError as exc:
                 del buf[: exc.consumed]
                 continue
