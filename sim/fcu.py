@@ -15,12 +15,18 @@ from __future__ import annotations
 
 import math
 
-from companion.dynamics.frames import Quat, qconj, qmul, qnormalize, qrotate, yaw_of
+from companion.dynamics.frames import Quat, qconj, qmul, qnormalize, yaw_of
 from sim.profile import FcuProfile
 
 # Quad-X mixer rows (roll, pitch, yaw) per motor: the same geometry as sim/vehicle.py, each
 # torque command in [-1, 1] moves a motor by at most 0.5 (PX4's normalised allocation).
 _MIX = ((-0.5, -0.5, 0.5), (0.5, 0.5, 0.5), (0.5, -0.5, -0.5), (-0.5, 0.5, -0.5))
+
+
+def _z_axis(q: Quat) -> tuple[float, float, float]:
+    """Body z axis in world: the third column of R(q)."""
+    w, x, y, z = q
+    return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
 
 
 class Biquad:
@@ -88,8 +94,8 @@ class Fcu:
 
     # ------------------------------------------------------------------ attitude (P)
     def _attitude(self, q: Quat, qd: Quat) -> tuple[float, float, float]:
-        e_z = qrotate(q, (0.0, 0.0, 1.0))
-        e_z_d = qrotate(qd, (0.0, 0.0, 1.0))
+        e_z = _z_axis(q)
+        e_z_d = _z_axis(qd)
         # shortest rotation taking the current thrust axis to the desired one (reduced attitude)
         cx = e_z[1] * e_z_d[2] - e_z[2] * e_z_d[1]
         cy = e_z[2] * e_z_d[0] - e_z[0] * e_z_d[2]
@@ -108,14 +114,14 @@ class Fcu:
         qe = qmul(qconj(q), qd)
         s = 2.0 if qe[0] >= 0.0 else -2.0
         kp = self.att_p
-        out = []
-        for i in range(3):
-            r = s * qe[i + 1] * kp[i]
-            if i == 2 and yw > 1e-4:
-                r /= yw  # PX4 compensates the yaw weight in the gain
-            lim = self.rate_max[i]
-            out.append(-lim if r < -lim else (lim if r > lim else r))
-        return out[0], out[1], out[2]
+        lim = self.rate_max
+        r0 = s * qe[1] * kp[0]
+        r1 = s * qe[2] * kp[1]
+        r2 = s * qe[3] * kp[2]
+        if yw > 1e-4:
+            r2 /= yw  # PX4 compensates the yaw weight in the gain
+        return (max(-lim[0], min(lim[0], r0)), max(-lim[1], min(lim[1], r1)),
+                max(-lim[2], min(lim[2], r2)))
 
     # ------------------------------------------------------------------ rate (PID) + mixer
     def _rate(self, rate_sp, gyro, thrust: float) -> list[float]:
@@ -138,28 +144,33 @@ class Fcu:
         return self._mix(torque, thrust)
 
     def _mix(self, torque: list[float], thrust: float) -> list[float]:
-        r, p, y = (max(-1.0, min(1.0, t)) for t in torque)
-        rp = [m[0] * r + m[1] * p for m in _MIX]
-        spread = max(rp) - min(rp)
-        sat = [False, False, False]
-        if spread > 1.0:  # not even roll/pitch fit: scale them down
+        r, p, y = torque
+        r = -1.0 if r < -1.0 else (1.0 if r > 1.0 else r)
+        p = -1.0 if p < -1.0 else (1.0 if p > 1.0 else p)
+        y = -1.0 if y < -1.0 else (1.0 if y > 1.0 else y)
+        # roll/pitch part of each motor (rows of _MIX, unrolled: this runs at 400 Hz)
+        a, b = 0.5 * (r + p), 0.5 * (r - p)
+        rp = (-a, a, b, -b)
+        hi, lo = max(rp), min(rp)
+        spread = hi - lo
+        sat_rp = spread > 1.0
+        if sat_rp:  # not even roll/pitch fit: scale them down
             k = 1.0 / spread
-            rp = [x * k for x in rp]
-            sat[0] = sat[1] = True
+            rp = (rp[0] * k, rp[1] * k, rp[2] * k, rp[3] * k)
+            hi, lo = hi * k, lo * k
         # shift the collective so roll/pitch fit in [0, 1]
-        lo = min(rp) + thrust
-        hi = max(rp) + thrust
-        if hi > 1.0:
-            thrust -= hi - 1.0
-        elif lo < 0.0:
-            thrust -= lo
-        u = [thrust + x for x in rp]
+        if hi + thrust > 1.0:
+            thrust = 1.0 - hi
+        elif lo + thrust < 0.0:
+            thrust = -lo
+        u0, u1, u2, u3 = thrust + rp[0], thrust + rp[1], thrust + rp[2], thrust + rp[3]
         # yaw only with the headroom that is left
-        room = min(min(1.0 - ui, ui) for ui in u) / 0.5
-        if abs(y) > room:
-            y = math.copysign(room, y)
-            sat[2] = True
-        u = [ui + m[2] * y for ui, m in zip(u, _MIX, strict=True)]
-        self.saturated = sat
+        room = 2.0 * min(u0, u1, u2, u3, 1.0 - u0, 1.0 - u1, 1.0 - u2, 1.0 - u3)
+        sat_y = abs(y) > room
+        if sat_y:
+            y = room if y > 0.0 else -room
+        hy = 0.5 * y
+        self.saturated = [sat_rp, sat_rp, sat_y]
+        u = [u0 + hy, u1 + hy, u2 - hy, u3 - hy]
         self.u = u
         return u
