@@ -47,7 +47,11 @@ RUN_RECORD = "run"  # metadata record that collects the scalar metadata entries
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}
 _POLL_S = 0.01  # the writer thread drains the queue at least this often
-_YIELD_EVERY = 16  # messages between voluntary GIL releases (~0.15 ms) of the writer thread
+# The writer thread gives up the GIL every few messages with a real (if short) sleep. A
+# sleep(0) does not do it: the GIL is free for a moment, but this thread takes it back before the
+# woken control thread is scheduled, and that one then waits out the 5 ms switch interval.
+_YIELD_EVERY = 16  # messages (about 0.15 ms of work)
+_YIELD_S = 50e-6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -268,7 +272,7 @@ class McapLog:
                     unflushed = True
                     n += 1
                     if n % _YIELD_EVERY == 0:
-                        time.sleep(0)  # let the control thread have the GIL
+                        time.sleep(_YIELD_S)  # let the control thread have the GIL
                         # a producer faster than this thread (lockstep sim) never empties the
                         # queue: the flush deadline must be kept inside the drain too
                         if time.monotonic() >= next_flush:
