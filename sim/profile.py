@@ -95,6 +95,31 @@ class LinkProfile:
 
 
 @config
+class ArmProfile:
+    """Truth spreads of the arm and the servos' behaviour (profile: servo feedback row, arm mass
+    and mount rows). The nominal arm itself is the companion's `ArmModelConfig`."""
+
+    mass_frac: float = param(0.05, "", 0.0, 0.5,
+                             "per-body mass spread (links 1..4 and the gripper), uniform +-")
+    mount_offset_max_m: float = param(0.003, "m", 0.0, 0.05,
+                                      "arm mount (S0) offset from nominal, any direction")
+    servo_tau_s: float = param(0.020, "s", 0.001, 1.0, "servo position loop time constant")
+    servo_speed_max_radps: float = param(6.0, "rad/s", 0.1, 50.0, "servo speed limit")
+    backlash_deg: float = param(0.3, "deg", 0.0, 5.0,
+                                "backlash: dead band between the motor and the output shaft")
+    encoder_ticks_per_rev: int = param(4096, "1/rev", 16, 1 << 20,
+                                       "encoder resolution (12 bit: 0.088 deg per tick)")
+    encoder_noise_ticks: int = param(1, "tick", 0, 100,
+                                     "position reading noise, uniform integer within +-")
+    bus_rate_hz: float = param(250.0, "Hz", 1.0, 2000.0, "servo feedback rate (bus cycle)")
+    feedback_latency_s: float = param(0.001, "s", 0.0, 0.1,
+                                      "servo reading to companion, mean latency")
+    feedback_jitter_s: float = param(0.0005, "s", 0.0, 0.05, "latency jitter (uniform +-)")
+    gripper_travel_s: float = param(0.3, "s", 0.01, 5.0,
+                                    "gripper servo, fully open to fully closed; ESTIMATE")
+
+
+@config
 class SimProfile:
     physics_hz: float = param(1000.0, "Hz", 100.0, 10000.0, "fixed physics step")
     vehicle: VehicleTruth = section(VehicleTruth)
@@ -103,6 +128,7 @@ class SimProfile:
     attitude: AttitudeProfile = section(AttitudeProfile)
     mocap: MocapProfile = section(MocapProfile)
     link: LinkProfile = section(LinkProfile)
+    arm: ArmProfile = section(ArmProfile)
 
 
 def load_profile(path: str | Path = PROFILE_PATH, overrides: list[str] = ()) -> SimProfile:

@@ -55,3 +55,15 @@ mocap:
 link:
   mavlink_latency_s: 0.002
   mavlink_jitter_s: 0.001
+arm:
+  mass_frac: 0.05          # each link and the gripper +- 5 %
+  mount_offset_max_m: 0.003
+  servo_tau_s: 0.020       # internal position loop
+  servo_speed_max_radps: 6.0
+  backlash_deg: 0.3
+  encoder_ticks_per_rev: 4096  # 12 bit, 0.088 deg
+  encoder_noise_ticks: 1
+  bus_rate_hz: 250
+  feedback_latency_s: 0.001
+  feedback_jitter_s: 0.0005
+  gripper_travel_s: 0.3
