@@ -204,7 +204,7 @@ class Bus:
         # the replies cannot be complete before their bytes crossed the wire and each servo
         # turned around: one sleep to that point replaces a wake-up per reply
         floor = t_send + self.timing.budget_ns(len(tx), rx_bytes, len(expect), slack=False)
-        pause = floor - self.clock()
+        pause = floor - self.clock() - 100_000  # wake a little early: sleeps overshoot ~60 us
         if pause > 0:
             time.sleep(pause * 1e-9)
         if self.echo:

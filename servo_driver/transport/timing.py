@@ -14,7 +14,7 @@ BITS_PER_BYTE = 10  # start + 8 data + stop
 class LinkTiming:
     baud: int
     return_delay_s: float = 0.0  # per replying servo (Dynamixel factory default is 500 us)
-    turnaround_s: float = 100e-6  # servo processing before it answers (measured ~20..100 us)
+    turnaround_s: float = 50e-6  # servo processing before it answers (AX ~20 us, MX ~50 us)
     adapter_latency_s: float = 1e-3  # FTDI latency_timer; 1 ms after the udev rule
     margin_s: float = 1e-3  # host scheduling slack
 
