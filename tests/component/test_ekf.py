@@ -276,7 +276,8 @@ def test_error_consistent_with_covariance(hover_runs):
 # ------------------------------------------------------------------------------ faults
 def test_outliers_are_gated_and_counted():
     times = tuple(3.0 + 0.37 * k for k in range(10))
-    r = run(Sensors(duration_s=8.0, seed=5, outliers_at=times, invalid_at=(2.5, 2.6)))
+    r = run(Sensors(duration_s=8.0, seed=5, outliers_at=times, invalid_at=(2.5, 2.6)),
+            EkfConfig(mocap_fuse_hz=0.0))  # every frame fused, so every outlier meets the gate
     c = r.ekf.counters
     assert c.gated == len(times)
     assert c.invalid == 2
@@ -371,7 +372,7 @@ def test_too_old_and_out_of_order():
 
 
 def test_rest_is_rest_and_extrapolation():
-    ekf = Ekf(EkfConfig(), G)
+    ekf = Ekf(EkfConfig(mocap_fuse_hz=0.0), G)
     ekf.on_mocap(pose(0))
     for k in range(1, 100):
         ekf.on_imu(imu(k * IMU_NS))
@@ -403,3 +404,21 @@ def test_update_is_filterpys_update():
     assert np.allclose(kf.x, ref.x, rtol=0, atol=1e-12)
     assert np.allclose(kf.P, ref.P, rtol=1e-12, atol=1e-18)
     assert np.allclose(kf.K, ref.K, rtol=1e-10, atol=1e-15)
+
+
+def test_mocap_decimated_to_the_fusion_rate():
+    """240 Hz frames, 120 Hz fusion: every other frame is fused, the rest counted."""
+    ekf = Ekf(EkfConfig(mocap_fuse_hz=120.0), G)
+    ekf.on_mocap(pose(0))
+    period = 1e9 / 240
+    k = 0
+    fused = 0
+    for j in range(1, 240):
+        stamp = round(j * period)
+        while k * IMU_NS < stamp + 6_000_000:  # the frame arrives 6 ms after it was taken
+            k += 1
+            ekf.on_imu(imu(k * IMU_NS))
+        fused += ekf.on_mocap(pose(stamp))
+    assert ekf.counters.accepted == fused + 1  # + the initialising pose
+    assert ekf.counters.decimated == 239 - fused
+    assert 115 <= fused <= 121
