@@ -43,9 +43,16 @@ def test_one_write_per_cycle_carries_sync_write_and_sync_read(protocol):
     emu = make_emulator(protocol)
     bus = make_bus(emu, protocol)
     try:
-        bus.cycle({i: 2000 for i in IDS})
-        # the emulator saw both instructions of the cycle: two instructions per cycle
-        assert emu.stats.instructions == 2
+        writes = []
+        real_write = bus.port.write
+        bus.port.write = lambda data: (writes.append(data), real_write(data))[1]
+        n = 0
+        while n < 50:  # until a complete cycle: the emulator has parsed everything before it
+            n += 1
+            if len(bus.cycle({i: 2000 for i in IDS}).fresh) == len(IDS):
+                break
+        assert len(writes) == n  # one write per cycle...
+        assert emu.stats.instructions == 2 * n  # ...holding SYNC_WRITE and SYNC_READ
     finally:
         emu.stop()
 
