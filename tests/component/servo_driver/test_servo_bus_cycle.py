@@ -61,11 +61,24 @@ def test_readings_are_fresh_and_read_length_alternates(protocol):
     emu = make_emulator(protocol)
     emu.on_sample = stamp
     bus = make_bus(emu, protocol)
+    codec = bus.codec
     try:
+        writes = []
+        real_write = bus.port.write
+        bus.port.write = lambda data: (writes.append(data), real_write(data))[1]
         for _ in range(50):
             r = bus.cycle({i: 2048 for i in IDS})
             assert not any(is_stale(x, protocol) for x in r.fresh.values())
-        assert emu.stats.replies == 200
+        lengths = []
+        for frame in writes:
+            buf = bytearray(frame)
+            while buf:
+                inst, used = codec.decode_instruction(buf)
+                del buf[:used]
+                if inst and inst.inst == codec.SYNC_READ:
+                    lengths.append(inst.params[1] if protocol == "sts" else inst.params[2])
+        base = 4 if protocol == "sts" else 8
+        assert lengths == [base + (k + 1) % 2 for k in range(50)]  # last cycle's reply != ours
     finally:
         emu.stop()
 
