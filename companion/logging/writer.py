@@ -1,11 +1,11 @@
-"""The MCAP log: `write()` only enqueues; a writer thread encodes, chunks, compresses and flushes.
+"""The MCAP log: `write()` only enqueues; encoding, chunking, compression and I/O happen elsewhere.
 
-Why a thread: the mcap writer stalls for milliseconds whenever it compresses a finished chunk
-(simlog.md 2.2), which a 250 Hz tick cannot afford. `write()` is a bounds check and a
-`deque.append` (atomic under the GIL, so any thread may call it); all I/O, encoding and the
-derived Foxglove topics happen on the writer thread.
+Why: the mcap writer stalls for milliseconds whenever it finishes a chunk (simlog.md 2.2), which a
+250 Hz tick cannot afford. `write()` is a bounds check and a `deque.append` (atomic under the GIL,
+so any thread may call it). Everything else runs on a writer thread (backend "thread") or, with
+a feeder thread that only encodes, in a separate log process (backend "process"; see McapLog).
 
-Crash safety: the writer thread calls `Writer.flush()` (ends the chunk in progress and flushes the
+Crash safety: the writer calls `Writer.flush()` (ends the chunk in progress and flushes the
 file) at least every `cfg.flush_period_s` of wall time, so a kill -9 loses at most that much; the
 truncated file is read by `reader.read_log` and repaired by `reader.recover`. No fsync: a power
 cut can lose what the OS still caches.
@@ -23,9 +23,13 @@ from __future__ import annotations
 
 import atexit
 import collections
+import contextlib
 import dataclasses
 import logging
 import os
+import struct
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -56,7 +60,7 @@ _YIELD_S = 50e-6
 
 @dataclasses.dataclass(frozen=True)
 class LogStats:
-    messages: dict[str, int]  # messages written per topic (derived /viz topics included)
+    messages: dict[str, int]  # messages handed to the file writer per topic (/viz included)
     bytes: int  # bytes handed to the file so far
     dropped: int  # write() calls whose message will not be in the file
     queued: int  # messages waiting for the writer thread
@@ -111,20 +115,168 @@ def _parts(out: msgs.Outputs) -> list[Any]:
     return items
 
 
-class McapLog:
-    """An MCAP log file written from its own thread.
+class _Sink:
+    """Owns the mcap Writer: encoded messages in; chunks and periodic flushes out. Runs on the
+    writer thread, or in the log process."""
 
-    `path` may also be a binary file object (tests use one that fails). Messages are the types of
-    `msgs.TOPIC`; an `Outputs` is written as its parts. `max_queue` bounds the memory used when
-    the disk is slower than the messages: beyond it messages are dropped and counted.
+    def __init__(self, file: IO[bytes], records: dict[str, dict[str, str]], chunk_size: int,
+                 flush_period_s: float, compression: str) -> None:
+        self.file = file
+        w = self.writer = Writer(file, chunk_size=chunk_size,
+                                 compression=_COMPRESSION[compression])
+        w.start(PROFILE, LIBRARY)
+        # metadata first: it is written outside chunks, so even a file cut after a few bytes
+        # says which config, seed and revision it came from
+        for name, data in records.items():
+            w.add_metadata(name, data)
+        self.channels: dict[str, int] = {}
+        for spec in schemas.message_channels() + schemas.viz_channels():
+            sid = w.register_schema(spec.schema_name, schemas.SCHEMA_ENCODING, spec.schema_bytes)
+            self.channels[spec.topic] = w.register_channel(spec.topic, schemas.MESSAGE_ENCODING,
+                                                           sid)
+        self.seq = dict.fromkeys(self.channels, 0)
+        # flush a bit early so that queueing delay + write time still stay within the period
+        self.period = max(flush_period_s * 0.9 - _POLL_S, _POLL_S)
+        self.next_flush = time.monotonic() + self.period
+        self.unflushed = False
+        self.flushes = 0
+        self.bytes = 0
+
+    def put(self, topic: str, data: bytes, log_time: int) -> None:
+        s = self.seq[topic] = self.seq[topic] + 1
+        self.writer.add_message(self.channels[topic], log_time, data, log_time, s)
+        self.unflushed = True
+
+    def keep_time(self) -> bool:
+        """Flush if the period is up; otherwise, with nothing pending, restart the period (it
+        runs from the first unflushed message). True if it flushed."""
+        now = time.monotonic()
+        if not self.unflushed:
+            self.next_flush = now + self.period
+            return False
+        if now < self.next_flush:
+            return False
+        self.writer.flush()
+        self.flushes += 1
+        self.unflushed = False
+        self.next_flush = now + self.period
+        self.bytes = self.file.tell()
+        return True
+
+    def wait_s(self) -> float:
+        return min(_POLL_S, max(self.next_flush - time.monotonic(), 0.0))
+
+    def finish(self) -> None:
+        self.writer.finish()
+        self.file.flush()
+        self.bytes = self.file.tell()
+
+
+def _encoded(msg: Any, topic_of: dict[type, str]) -> list[tuple[str, bytes]]:
+    """(topic, bytes) of a message, its derived viz message and, for an Outputs, its parts.
+    Raises KeyError/TypeError/ValueError for what cannot be logged."""
+    out = []
+    for m in _parts(msg) if type(msg) is msgs.Outputs else (msg,):
+        out.append((topic_of[type(m)], codec.encode(m)))
+        viz = schemas.derived(m)
+        if viz is not None:
+            out.append(viz)
+    return out
+
+
+_FRAME = struct.Struct("<I")
+
+
+def _read_exact(stream: IO[bytes], n: int) -> bytes | None:
+    buf = b""
+    while len(buf) < n:
+        part = stream.read(n - len(buf))
+        if not part:
+            return None
+        buf += part
+    return buf
+
+
+def _log_process_main() -> None:
+    """Body of the log process (`python -m companion.logging.writer`).
+
+    stdin: a JSON setup frame, then frames of pickled [(topic, log_time, data), ...]; an empty
+    frame or EOF (the parent is gone, even by kill -9) means "finish the file". stdout: one JSON
+    line per flush and a last one when done or failed. Ctrl-C and SIGTERM go to the whole process
+    group: ignored here, the parent decides when logging ends.
+    """
+    import pickle
+    import select
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    inp, out = sys.stdin.buffer, sys.stdout
+
+    def report(kind: str, **kw: Any) -> None:
+        with contextlib.suppress(OSError):
+            out.write(orjson.dumps({"kind": kind, **kw}).decode() + "\n")
+            out.flush()
+
+    f = None
+    try:
+        head = _read_exact(inp, _FRAME.size)
+        if head is None:
+            return
+        setup = orjson.loads(_read_exact(inp, _FRAME.unpack(head)[0]) or b"{}")
+        f = open(setup["path"], "wb")  # noqa: SIM115
+        sink = _Sink(f, setup["records"], setup["chunk_size"], setup["flush_period_s"],
+                     setup["compression"])
+        while True:
+            ready, _, _ = select.select([inp], [], [], sink.wait_s())
+            if ready:
+                head = _read_exact(inp, _FRAME.size)
+                size = _FRAME.unpack(head)[0] if head else 0
+                if size == 0:
+                    break
+                body = _read_exact(inp, size)
+                if body is None:
+                    break  # the parent died mid-frame: keep what came whole
+                for topic, log_time, data in pickle.loads(body):
+                    sink.put(topic, data, log_time)
+            if sink.keep_time():
+                report("stats", bytes=sink.bytes, flushes=sink.flushes)
+        sink.finish()
+        f.close()
+        f = None
+        report("done", bytes=sink.bytes, flushes=sink.flushes)
+    except Exception as exc:
+        report("error", error=f"{type(exc).__name__}: {exc}")
+        if f is not None:
+            with contextlib.suppress(Exception):
+                f.close()
+
+
+class McapLog:
+    """An MCAP log file written off the caller's thread.
+
+    backend "thread": a writer thread encodes and writes. Cheapest, but it shares the GIL: the
+    mcap library writes each chunk's message index in pure Python (about 7 ms for a 256 KiB
+    chunk), and a control thread waking up meanwhile waits for the GIL.
+    backend "process": a feeder thread only encodes (about 2 us a message) and pipes batches to
+    a log process that does the mcap writing, compression and I/O with its own GIL. Use it where
+    tick latency matters (live, HIL). It also finishes the file when the parent dies.
+
+    `path` may also be a binary file object (thread backend only; tests use one that fails).
+    Messages are the types of `msgs.TOPIC`; an `Outputs` is written as its parts. `max_queue`
+    bounds the memory used when the disk is slower than the messages: beyond it messages are
+    dropped and counted.
     """
 
     def __init__(self, path: str | os.PathLike | IO[bytes], metadata: Mapping[str, Any],
-                 cfg: LogConfig, *, max_queue: int = 200_000,
+                 cfg: LogConfig, *, backend: str = "thread", max_queue: int = 200_000,
                  on_error: Callable[[str], None] | None = None) -> None:
         if cfg.compression not in _COMPRESSION:
             raise ValueError(f"log.compression: unknown {cfg.compression!r}")
+        if backend not in ("thread", "process"):
+            raise ValueError(f"backend: 'thread' or 'process', not {backend!r}")
         self.cfg = cfg
+        self.backend = backend
         self._max_queue = max_queue
         self._on_error = on_error
         self._queue: collections.deque[tuple[Any, int]] = collections.deque()
@@ -139,13 +291,22 @@ class McapLog:
         self._error: str | None = None
         self._failed = False
         self._records = metadata_records(metadata)
-        if isinstance(path, str | os.PathLike):
-            self._file: IO[bytes] = open(path, "wb")  # noqa: SIM115 (closed by the thread)
-            self._owns_file = True
+        self._topic_of = dict(msgs.TOPIC)
+        self._file: IO[bytes] | None = None
+        self._owns_file = False
+        if backend == "process":
+            if not isinstance(path, str | os.PathLike):
+                raise TypeError("the process backend needs a path, not a file object")
+            self._start_process(os.fspath(path))
+            target = self._run_feeder
         else:
-            self._file = path
-            self._owns_file = False
-        self._thread = threading.Thread(target=self._run, name="mcap-log", daemon=True)
+            if isinstance(path, str | os.PathLike):
+                self._file = open(path, "wb")  # noqa: SIM115 (closed by the thread)
+                self._owns_file = True
+            else:
+                self._file = path
+            target = self._run_thread
+        self._thread = threading.Thread(target=target, name="mcap-log", daemon=True)
         # daemon, so a forgotten close() cannot hang the interpreter; atexit still finishes it
         atexit.register(self.close)
         self._thread.start()
@@ -172,8 +333,8 @@ class McapLog:
                         flushes=self._flushes, failed=self._failed, error=self._error)
 
     def close(self, timeout: float | None = None) -> LogStats:
-        """Write everything queued, finish the file (summary, index, footer) and join the thread.
-        Idempotent. After a failure it only closes what it can."""
+        """Write everything queued, finish the file (summary, index, footer) and join the
+        thread (and the log process). Idempotent. After a failure it only closes what it can."""
         if not self._closed:
             self._closed = True
             self._stopping = True
@@ -188,120 +349,143 @@ class McapLog:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # ------------------------------------------------------------ writer thread
-    def _fail(self, exc: BaseException) -> None:
-        self._error = f"{type(exc).__name__}: {exc}"
+    # ------------------------------------------------------------ off the caller's thread
+    def _fail(self, error: str) -> None:
+        if self._failed:
+            return
+        self._error = error
         self._failed = True
         # what was queued will never be written
         self._dropped += len(self._queue)
         self._queue.clear()
-        _log.error("MCAP log stopped, nothing more will be logged: %s", self._error)
+        _log.error("MCAP log stopped, nothing more will be logged: %s", error)
         if self._on_error is not None:
             try:
-                self._on_error(self._error)
+                self._on_error(error)
             except Exception:  # a broken callback must not hide the original failure
                 _log.exception("log on_error callback failed")
 
-    def _open(self) -> tuple[Writer, dict[str, int]]:
-        w = Writer(self._file, chunk_size=self.cfg.chunk_size_bytes,
-                   compression=_COMPRESSION[self.cfg.compression])
-        w.start(PROFILE, LIBRARY)
-        # metadata first: it is written outside chunks, so even a file cut after a few bytes
-        # says which config, seed and revision it came from
-        for name, data in self._records.items():
-            w.add_metadata(name, data)
-        channels = {}
-        for spec in schemas.message_channels() + schemas.viz_channels():
-            sid = w.register_schema(spec.schema_name, schemas.SCHEMA_ENCODING, spec.schema_bytes)
-            channels[spec.topic] = w.register_channel(spec.topic, schemas.MESSAGE_ENCODING, sid)
-        return w, channels
+    def _take(self, batch: list[tuple[str, int, bytes]]) -> int:
+        """Encode the queue into `batch` (up to _YIELD_EVERY messages); the number taken."""
+        queue, counts, n = self._queue, self._counts, 0
+        while queue and n < _YIELD_EVERY:
+            msg, log_time = queue.popleft()
+            n += 1
+            try:
+                items = _encoded(msg, self._topic_of)
+            except (KeyError, TypeError, ValueError) as exc:
+                # the caller's bug (not a message, or unencodable): drop it, go on
+                self._rejected += 1
+                self._dropped += 1
+                if self._rejected == 1:
+                    _log.error("MCAP log: dropped unloggable %s: %r", type(msg).__name__, exc)
+                continue
+            for topic, data in items:
+                batch.append((topic, log_time, data))
+                counts[topic] = counts.get(topic, 0) + 1
+        return n
 
-    def _run(self) -> None:
+    def _run_thread(self) -> None:
+        assert self._file is not None
         try:
-            writer, channels = self._open()
-        except Exception as exc:
-            self._fail(exc)
-            self._close_file()
-            return
-        topic_of = {cls: topic for cls, topic in msgs.TOPIC.items()}
-        seq = dict.fromkeys(channels, 0)
-        counts = self._counts
-        queue = self._queue
-        derived = schemas.derived
-        encode = codec.encode
-        # flush a bit early so that queueing delay + write time still stay within the period
-        period = max(self.cfg.flush_period_s * 0.9 - _POLL_S, _POLL_S)
-        next_flush = time.monotonic() + period
-        unflushed = False
+            sink = _Sink(self._file, self._records, self.cfg.chunk_size_bytes,
+                         self.cfg.flush_period_s, self.cfg.compression)
+            while True:
+                stopping = self._stopping
+                while self._queue:
+                    batch: list[tuple[str, int, bytes]] = []
+                    self._take(batch)
+                    for topic, log_time, data in batch:
+                        sink.put(topic, data, log_time)
+                    # a producer faster than this thread (lockstep sim) never empties the
+                    # queue: the flush deadline must be kept inside the drain too
+                    if sink.keep_time():
+                        self._flushes, self._bytes = sink.flushes, sink.bytes
+                    time.sleep(_YIELD_S)  # let the control thread have the GIL
+                if sink.keep_time():
+                    self._flushes, self._bytes = sink.flushes, sink.bytes
+                if stopping and not self._queue:
+                    break
+                self._wake.wait(sink.wait_s())
+                self._wake.clear()
+            sink.finish()
+            self._flushes, self._bytes = sink.flushes, sink.bytes
+        except Exception as exc:  # OSError (ENOSPC, EIO) above all; anything else is as fatal
+            self._fail(f"{type(exc).__name__}: {exc}")
+        finally:
+            if self._owns_file:
+                try:
+                    self._file.close()
+                except Exception as exc:
+                    self._fail(f"{type(exc).__name__}: {exc}")
 
-        def put(topic: str, data: bytes, log_time: int) -> None:
-            s = seq[topic] = seq[topic] + 1
-            writer.add_message(channels[topic], log_time, data, log_time, s)
-            counts[topic] = counts.get(topic, 0) + 1
+    # ------------------------------------------------------------ process backend
+    def _start_process(self, path: str) -> None:
+        # a plain subprocess, not multiprocessing: spawn re-imports the caller's __main__ (and
+        # fails without a main guard), fork is unsafe in a process with threads
+        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        env = dict(os.environ)
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH")
+                                    else "")
+        self._proc = subprocess.Popen([sys.executable, "-m", "companion.logging.writer"],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        setup = orjson.dumps({"path": os.path.abspath(path), "records": self._records,
+                              "chunk_size": self.cfg.chunk_size_bytes,
+                              "flush_period_s": self.cfg.flush_period_s,
+                              "compression": self.cfg.compression})
+        self._pipe = self._proc.stdin
+        self._pipe.write(_FRAME.pack(len(setup)) + setup)
+        self._pipe.flush()
+        self._done = threading.Event()
+        threading.Thread(target=self._read_status, name="mcap-log-status", daemon=True).start()
 
-        def flush() -> None:
-            writer.flush()
-            self._flushes += 1
-            self._bytes = self._file.tell()
+    def _read_status(self) -> None:
+        finished = False
+        for line in self._proc.stdout:
+            rep = orjson.loads(line)
+            if rep["kind"] == "error":
+                self._fail(rep["error"])
+                finished = True
+            else:
+                self._bytes, self._flushes = rep["bytes"], rep["flushes"]
+                finished = finished or rep["kind"] == "done"
+        if not finished:
+            self._fail(f"the log process ended ({self._proc.wait()}) without finishing the file")
+        self._done.set()
 
+    def _run_feeder(self) -> None:
+        import pickle
+
+        pipe = self._pipe
         try:
             while True:
                 stopping = self._stopping
-                n = 0
-                while queue:
-                    msg, log_time = queue.popleft()
-                    items = _parts(msg) if type(msg) is msgs.Outputs else (msg,)
-                    for m in items:
-                        if m is None:
-                            continue
-                        try:
-                            topic = topic_of[type(m)]
-                            data = encode(m)
-                            viz = derived(m)
-                        except (KeyError, TypeError, ValueError) as exc:
-                            # the caller's bug (not a message, or unencodable): drop it, go on
-                            self._rejected += 1
-                            self._dropped += 1
-                            if self._rejected == 1:
-                                _log.error("MCAP log: dropped unloggable %s: %r",
-                                           type(m).__name__, exc)
-                            continue
-                        put(topic, data, log_time)
-                        if viz is not None:
-                            put(viz[0], viz[1], log_time)
-                    unflushed = True
-                    n += 1
-                    if n % _YIELD_EVERY == 0:
-                        time.sleep(_YIELD_S)  # let the control thread have the GIL
-                        # a producer faster than this thread (lockstep sim) never empties the
-                        # queue: the flush deadline must be kept inside the drain too
-                        if time.monotonic() >= next_flush:
-                            flush()
-                            unflushed = False
-                            next_flush = time.monotonic() + period
-                now = time.monotonic()
-                if unflushed and now >= next_flush:
-                    flush()
-                    unflushed = False
-                    next_flush = now + period
-                elif not unflushed:
-                    next_flush = now + period  # the period runs from the first unflushed message
-                if stopping and not queue:
+                while self._queue and not self._failed:
+                    batch: list[tuple[str, int, bytes]] = []
+                    while self._queue and len(batch) < 512:
+                        self._take(batch)
+                    if batch:
+                        body = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
+                        # blocks this thread only (and without the GIL) when the process lags
+                        pipe.write(_FRAME.pack(len(body)) + body)
+                        pipe.flush()
+                if self._failed or (stopping and not self._queue):
                     break
-                self._wake.wait(min(_POLL_S, max(next_flush - now, 0.0)))
+                self._wake.wait(_POLL_S)
                 self._wake.clear()
-            writer.finish()
-            self._file.flush()
-            self._bytes = self._file.tell()
-        except Exception as exc:  # OSError (ENOSPC, EIO) above all; anything else is as fatal
-            self._fail(exc)
+            if not self._failed:
+                pipe.write(_FRAME.pack(0))  # "finish the file"
+                pipe.flush()
+        except (OSError, ValueError) as exc:  # the pipe broke: the process died
+            self._fail(f"log process lost: {type(exc).__name__}: {exc}")
         finally:
-            self._close_file()
+            with contextlib.suppress(OSError, ValueError):
+                pipe.close()
+            if not self._done.wait(30.0):
+                self._fail("the log process did not finish the file within 30 s")
+                self._proc.kill()
+            self._proc.wait()
 
-    def _close_file(self) -> None:
-        if self._owns_file:
-            try:
-                self._file.close()
-            except Exception as exc:
-                if not self._failed:
-                    self._fail(exc)
+
+if __name__ == "__main__":
+    _log_process_main()

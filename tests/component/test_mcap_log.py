@@ -311,7 +311,8 @@ import sys, time
 from companion import msgs
 from companion.config.params import LogConfig
 from companion.logging.writer import McapLog
-log = McapLog(sys.argv[1], {"seed": 1}, LogConfig(flush_period_s=1.0, chunk_size_bytes=4 << 20))
+log = McapLog(sys.argv[1], {"seed": 1}, LogConfig(flush_period_s=1.0, chunk_size_bytes=4 << 20),
+              backend=sys.argv[2])
 t0 = time.monotonic_ns()
 print(t0, flush=True)
 k = 0
@@ -326,15 +327,17 @@ while True:
 """
 
 
-def test_kill_9_loses_at_most_one_flush_period(tmp_path):
+@pytest.mark.parametrize("backend", ["thread", "process"])
+def test_kill_9_loses_at_most_one_flush_period(tmp_path, backend):
     path = tmp_path / "killed.mcap"
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     # chunks of 4 MiB never fill here: only the periodic flush bounds what a kill loses
-    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path), backend],
+                            stdout=subprocess.PIPE,
                             env=env, text=True)
     try:
         t0 = int(proc.stdout.readline())
-        time.sleep(2.6)
+        time.sleep(2.2)
         t_kill = time.monotonic_ns()
         os.kill(proc.pid, signal.SIGKILL)
     finally:
@@ -342,13 +345,20 @@ def test_kill_9_loses_at_most_one_flush_period(tmp_path):
         proc.wait(10)
         proc.stdout.close()
     assert proc.returncode == -signal.SIGKILL
-    with open(path, "rb") as f, pytest.raises(Exception):  # noqa: B017 (no footer: any error)
-        make_reader(f).get_summary()
+    if backend == "thread":
+        with open(path, "rb") as f, pytest.raises(Exception):  # noqa: B017 (no footer)
+            make_reader(f).get_summary()
+    else:
+        # the log process outlives its parent: it sees the pipe close and finishes the file
+        deadline = time.monotonic() + 10
+        while not reader.is_complete(path) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert reader.is_complete(path)
     got = list(reader.read_log(path))
     assert got, "nothing recovered"
     last_logged = t_kill - t0  # upper bound of the log time of the last write()
     lost_s = (last_logged - got[-1][1]) / 1e9
-    print(f"kill -9: lost {lost_s:.3f} s of {last_logged / 1e9:.2f} s")
+    print(f"kill -9 ({backend}): lost {lost_s:.3f} s of {last_logged / 1e9:.2f} s")
     assert lost_s <= 1.0, f"lost {lost_s:.3f} s"
     assert got[-1][1] >= 1.5e9  # the run really logged for more than one flush period
     ticks = [m.tick for t, _, m in got if t == "/tick"]
@@ -467,3 +477,34 @@ def test_flushes_keep_their_period_while_the_queue_never_empties(items):
     log.close()
     assert min_queued > 0  # the queue really never emptied
     assert during >= 3
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+@pytest.mark.parametrize("backend", ["thread", "process"])
+def test_a_real_full_device_fails_the_log_not_the_caller(backend, items):
+    # /dev/full accepts the open and fails every write with ENOSPC: a disk that is full
+    log = McapLog("/dev/full", META, LogConfig(flush_period_s=0.05), backend=backend)
+    deadline = time.monotonic() + 10
+    while not log.failed and time.monotonic() < deadline:
+        for msg, t in items[:200]:
+            log.write(msg, t)
+        time.sleep(0.02)
+    assert log.failed and "No space left" in log.error
+    log.write(items[0][0], 0)
+    stats = log.close()
+    assert stats.failed and stats.dropped > 0
+
+
+def test_process_backend_writes_the_same_content_as_the_thread(tmp_path, items):
+    a, b = tmp_path / "t.mcap", tmp_path / "p.mcap"
+    write_log(a, items)
+    log = write_log(b, items, backend="process")
+    st = log.stats()
+    assert not st.failed and st.bytes == b.stat().st_size and st.messages == expected_counts(items)
+    assert content(a) == content(b)
+    assert reader.read_metadata(a) == reader.read_metadata(b)
+
+
+def test_process_backend_refuses_a_file_object():
+    with pytest.raises(TypeError):
+        McapLog(io.BytesIO(), META, LogConfig(), backend="process")
