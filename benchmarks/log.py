@@ -10,6 +10,7 @@ built before timing starts. Three runs:
   CPU of all threads: encoding, chunking, compression, file writes) cover the whole pipeline;
 - paced: 250 Hz ticks in real time for a few seconds, the latency of every write() call while the
   writer thread works beside it (the number the control loop cares about);
+- the same for the process backend (CPU of the log process included once it has exited);
 - the inline peer over the same burst and paced runs, same chunk size and compression, and a
   paced run that logs nothing (how late ticks wake on this machine anyway).
 The burst's worst write() call is the GIL: with the writer thread busy all the time the caller
@@ -87,21 +88,28 @@ def pct(xs: list[float], q: float) -> float:
     return xs[min(len(xs) - 1, int(q / 100 * len(xs)))]
 
 
-def bench_ours(items, cfg: LogConfig, path: str) -> dict:
+def _children_cpu() -> float:
+    t = os.times()
+    return t.children_user + t.children_system
+
+
+def bench_ours(items, cfg: LogConfig, path: str, backend: str = "thread") -> dict:
     lat = []
     pc = time.perf_counter_ns
-    cpu0, wall0 = time.process_time(), time.perf_counter()
-    log = McapLog(path, {"benchmark": "log"}, cfg)
+    cpu0, wall0, ch0 = time.process_time(), time.perf_counter(), _children_cpu()
+    log = McapLog(path, {"benchmark": "log"}, cfg, backend=backend)
     for msg, t in items:
         a = pc()
         log.write(msg, t)
         lat.append(pc() - a)
     st = log.close()
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    child_cpu = _children_cpu() - ch0  # the log process (process backend), once it is reaped
     n = len(items)
     assert st.dropped == 0 and not st.failed, st
     return {"n": n, "p50_us": pct(lat, 50) / 1e3, "p99_us": pct(lat, 99) / 1e3,
-            "max_us": max(lat) / 1e3, "msgs_per_s": n / wall, "cpu_us_per_msg": cpu / n * 1e6,
+            "max_us": max(lat) / 1e3, "msgs_per_s": n / wall,
+            "cpu_us_per_msg": (cpu + child_cpu) / n * 1e6, "caller_cpu_us_per_msg": cpu / n * 1e6,
             "file_bytes": os.path.getsize(path), "records": sum(st.messages.values())}
 
 
@@ -205,6 +213,10 @@ def main() -> None:
         paced = bench_paced(tick_list, lambda: McapLog(os.path.join(d, "p.mcap"), {}, cfg), sec)
         paced_i = bench_paced(tick_list, lambda: InlineLog(os.path.join(d, "pi.mcap"), cfg), sec)
         paced_0 = bench_paced(tick_list, NoLog, sec)
+        proc = bench_ours(items, cfg, os.path.join(d, "proc.mcap"), backend="process")
+        paced_p = bench_paced(
+            tick_list, lambda: McapLog(os.path.join(d, "pp.mcap"), {}, cfg, backend="process"),
+            sec)
     out = {
         "write_call_p50_us": round(ours["p50_us"], 3),
         "write_call_p99_us": round(ours["p99_us"], 3),
@@ -224,6 +236,13 @@ def main() -> None:
         "inline_paced_write_call_p99_us": round(paced_i["p99_us"], 1),
         "inline_paced_write_call_max_us": round(paced_i["max_us"], 1),
         "inline_paced_tick_late_p99_us": round(paced_i["late_p99_us"], 1),
+        "process_msgs_per_s": round(proc["msgs_per_s"]),
+        "process_cpu_us_per_msg": round(proc["cpu_us_per_msg"], 2),
+        "process_caller_cpu_us_per_msg": round(proc["caller_cpu_us_per_msg"], 2),
+        "process_paced_write_call_p99_us": round(paced_p["p99_us"], 3),
+        "process_paced_write_call_max_us": round(paced_p["max_us"], 1),
+        "process_paced_tick_late_p99_us": round(paced_p["late_p99_us"], 1),
+        "process_paced_tick_late_max_us": round(paced_p["late_max_us"], 1),
         "inline_write_call_p50_us": round(inline["p50_us"], 2),
         "inline_write_call_p99_us": round(inline["p99_us"], 2),
         "inline_write_call_max_us": round(inline["max_us"], 1),
