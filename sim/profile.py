@@ -105,6 +105,9 @@ class ArmProfile:
                                       "arm mount (S0) offset from nominal, any direction")
     servo_tau_s: float = param(0.020, "s", 0.001, 1.0, "servo position loop time constant")
     servo_speed_max_radps: float = param(6.0, "rad/s", 0.1, 50.0, "servo speed limit")
+    servo_accel_max_radps2: float = param(
+        0.0, "rad/s^2", 0.0, 1e5, "servo torque limit as a motor acceleration limit; 0 = none "
+        "(the profile's pure first-order loop)")
     backlash_deg: float = param(0.3, "deg", 0.0, 5.0,
                                 "backlash: dead band between the motor and the output shaft")
     encoder_ticks_per_rev: int = param(4096, "1/rev", 16, 1 << 20,

@@ -60,6 +60,7 @@ arm:
   mount_offset_max_m: 0.003
   servo_tau_s: 0.020       # internal position loop
   servo_speed_max_radps: 6.0
+  servo_accel_max_radps2: 0   # 0 = none: the profile names no torque limit
   backlash_deg: 0.3
   encoder_ticks_per_rev: 4096  # 12 bit, 0.088 deg
   encoder_noise_ticks: 1

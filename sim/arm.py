@@ -1,0 +1,217 @@
+"""The simulated arm: a truth arm drawn from the profile, four servos, and its reaction wrench.
+
+Truth: each link and the gripper get mass x (1 +- mass_frac), their inertia scaled with it (a
+heavier part of the same shape), and the mount S0 moves by up to mount_offset_max_m, uniform in
+the ball. The truth model is its own `ArmModel`, so the wrench on the vehicle is what the truth
+arm does, while the companion keeps using the nominal one.
+
+Timing: `step` advances the servos over [t, t + dt] and returns the wrench at t + dt from the
+output's q, qd and the step's mean qdd. The base motion passed in is the vehicle's latest
+(one step old, which at 1 kHz is far inside the servo's 20 ms). Goals take effect at the time
+given with them, so the engine can pass the moment a bus write reaches the servo.
+
+Feedback: the encoder reads the output shaft (after the backlash), quantised to whole ticks plus
+uniform integer noise; the rate is reported in ticks per second (the STS unit), also quantised.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import replace
+
+import numpy as np
+
+from companion.dynamics.arm import ArmModel
+from companion.dynamics.arm_params import N_JOINTS, ArmModelConfig
+from companion.msgs import Header, ServoState
+from sim.noise import Uniforms
+from sim.profile import ArmProfile
+from sim.servo_model import ServoModel
+
+Vec3 = tuple[float, float, float]
+_FRESH = (True,) * N_JOINTS
+
+
+def draw_truth_arm(nominal: ArmModelConfig, prof: ArmProfile,
+                   rng: np.random.Generator) -> ArmModelConfig:
+    """The truth arm of one seed: masses +- mass_frac per body, mount offset within the ball."""
+    f = prof.mass_frac
+    scale = 1.0 + f * rng.uniform(-1.0, 1.0, N_JOINTS + 1)  # links 1..4, gripper
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    offset = direction * prof.mount_offset_max_m * rng.uniform() ** (1 / 3)  # uniform in ball
+    return replace(
+        nominal,
+        link_mass_kg=tuple(float(m * s)
+                           for m, s in zip(nominal.link_mass_kg, scale[:N_JOINTS], strict=True)),
+        link_inertia_kgm2=tuple(tuple(float(c * s) for c in six)
+                                for six, s in zip(nominal.link_inertia_kgm2, scale[:N_JOINTS],
+                                                  strict=True)),
+        gripper_mass_kg=float(nominal.gripper_mass_kg * scale[N_JOINTS]),
+        gripper_inertia_kgm2=tuple(float(c * scale[N_JOINTS])
+                                   for c in nominal.gripper_inertia_kgm2),
+        p_b0_m=tuple(float(p + o) for p, o in zip(nominal.p_b0_m, offset, strict=True)),
+        payload_kg=0.0,
+    )
+
+
+class SimArm:
+    def __init__(self, nominal: ArmModelConfig, prof: ArmProfile, rng: np.random.Generator,
+                 gravity: float = 9.80665, *, q0: tuple[float, ...] | None = None,
+                 vehicle_com_b: Vec3 = (0.0, 0.0, 0.0)):
+        """`vehicle_com_b`: the vehicle's centre of mass from its body origin (truth.com_b), the
+        point the returned torque is taken about (sim.vehicle applies it there)."""
+        self.nominal = nominal
+        self.truth_cfg = draw_truth_arm(nominal, prof, rng)
+        self.model = ArmModel(self.truth_cfg, gravity)
+        q0 = (0.0,) * N_JOINTS if q0 is None else tuple(q0)
+        backlash = math.radians(prof.backlash_deg)
+        self.servos = tuple(
+            ServoModel(prof.servo_tau_s, prof.servo_speed_max_radps, backlash,
+                       nominal.q_min_rad[i], nominal.q_max_rad[i], q0[i],
+                       prof.servo_accel_max_radps2)
+            for i in range(N_JOINTS))
+        self.com_b = tuple(float(c) for c in vehicle_com_b)
+        self.t_s = 0.0
+        self._goals: deque[tuple[float, tuple[float, ...]]] = deque()
+        # gripper: closure 0 (open) .. 1 (closed), moved at a constant rate by its servo
+        self.has_gripper = nominal.gripper_servo_id is not None
+        self._grip_rate = 1.0 / prof.gripper_travel_s
+        self._grip_goal = 0.0
+        self.gripper_closure = 0.0
+        self._grip_cmds: deque[tuple[float, float]] = deque()
+        # feedback
+        self.tick_rad = 2.0 * math.pi / prof.encoder_ticks_per_rev
+        self.noise_ticks = prof.encoder_noise_ticks
+        self.period_ns = round(1e9 / prof.bus_rate_hz)
+        self.latency_ns = prof.feedback_latency_s * 1e9
+        self.jitter_ns = prof.feedback_jitter_s * 1e9
+        self._u = Uniforms(rng)
+        self.seq = 0
+        # preallocated buffers for the 1 kHz wrench
+        self._q = np.zeros(N_JOINTS)
+        self._qd = np.zeros(N_JOINTS)
+        self._qdd = np.zeros(N_JOINTS)
+        self._R = np.eye(3)
+        self.f_w: Vec3 = (0.0, 0.0, 0.0)
+        self.torque_b: Vec3 = (0.0, 0.0, 0.0)
+
+    # ------------------------------------------------------------------------------ commands
+    def set_goals(self, q_goal: tuple[float, ...], t_s: float) -> None:
+        """Joint goals [rad] that reach the servos at t_s [s] (applied by the first step that
+        starts at or after it; half a step of slack absorbs float drift of the step clock)."""
+        if len(q_goal) != N_JOINTS:
+            raise ValueError(f"expected {N_JOINTS} joint goals, got {len(q_goal)}")
+        self._goals.append((t_s, tuple(q_goal)))
+
+    def set_gripper(self, closed: bool, t_s: float) -> None:
+        if not self.has_gripper:
+            raise ValueError("the arm has no gripper servo (gripper_servo_id is null)")
+        self._grip_cmds.append((t_s, 1.0 if closed else 0.0))
+
+    @property
+    def gripper_closed(self) -> bool:
+        return self.gripper_closure >= 1.0
+
+    def attach_payload(self, kg: float) -> None:
+        """A grasped object of `kg` held at the tool tip (truth model)."""
+        self.model.set_payload(kg)
+
+    def release_payload(self) -> None:
+        self.model.set_payload(0.0)
+
+    # ------------------------------------------------------------------------------ physics
+    def step(self, dt: float, R_wb, omega_b, domega_b, a_w, f_tip_5=None, n_tip_5=None,
+             ) -> tuple[Vec3, Vec3]:
+        """Advance the servos by dt and return (f_w [N], torque_b [N m]): the truth arm's force
+        on the vehicle in world axes and its torque about the vehicle's centre of mass in body
+        axes, for `Vehicle.ext_force_w` / `ext_torque_b`.
+
+        R_wb: body -> world (3x3 nested tuple or array). omega_b, domega_b: body rate and its
+        derivative, body axes. a_w: acceleration of the body origin in world, without gravity.
+        f_tip_5, n_tip_5: wrench on the arm by the environment at the tip, S5 axes (contact)."""
+        half = 0.5 * dt
+        goals = self._goals
+        while goals and goals[0][0] <= self.t_s + half:
+            _, qg = goals.popleft()
+            for s, g in zip(self.servos, qg, strict=True):
+                s.set_goal(g)
+        if self.has_gripper:
+            self._step_gripper(dt, half)
+        q, qd, qdd = self._q, self._qd, self._qdd
+        for i, s in enumerate(self.servos):
+            s.step(dt)
+            q[i] = s.q
+            qd[i] = s.qd
+            qdd[i] = s.qdd
+        self.t_s += dt
+
+        if isinstance(R_wb, np.ndarray):
+            R = R_wb
+            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_wb.tolist()
+        else:
+            R = self._R
+            R[:] = R_wb
+            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_wb
+        # base_wrench copies omega_b, domega_b, a_w into its own buffers: no conversion here
+        f_b, n_b = self.model.base_wrench(q, qd, qdd, R, omega_b, domega_b, a_w,
+                                          f_tip_5, n_tip_5, at_body_origin=True)
+        fx, fy, fz = f_b.tolist()
+        nx, ny, nz = n_b.tolist()
+        cx, cy, cz = self.com_b
+        self.f_w = (r00 * fx + r01 * fy + r02 * fz, r10 * fx + r11 * fy + r12 * fz,
+                    r20 * fx + r21 * fy + r22 * fz)
+        # about the CoM: n_c = n_o - c x f
+        self.torque_b = (nx - (cy * fz - cz * fy), ny - (cz * fx - cx * fz),
+                         nz - (cx * fy - cy * fx))
+        return self.f_w, self.torque_b
+
+    def _step_gripper(self, dt: float, half: float) -> None:
+        cmds = self._grip_cmds
+        while cmds and cmds[0][0] <= self.t_s + half:
+            self._grip_goal = cmds.popleft()[1]
+        c, g, d = self.gripper_closure, self._grip_goal, self._grip_rate * dt
+        self.gripper_closure = min(c + d, g) if g > c else max(c - d, g)
+
+    # ------------------------------------------------------------------------------ truth
+    @property
+    def q(self) -> tuple[float, ...]:
+        """Truth output joint angles [rad]."""
+        return tuple(s.q for s in self.servos)
+
+    @property
+    def qd(self) -> tuple[float, ...]:
+        return tuple(s.qd for s in self.servos)
+
+    @property
+    def mass_kg(self) -> float:
+        """Truth arm mass: links, gripper and any held payload [kg]."""
+        return self.model.mass_kg
+
+    def tip_w(self, p_wb, R_wb) -> Vec3:
+        """Truth tool-tip position in world for the body origin at p_wb, attitude R_wb."""
+        _, p = self.model.tip_pose_w(self._q_now(), p_wb, R_wb)
+        return tuple(p.tolist())
+
+    def _q_now(self) -> np.ndarray:
+        return np.array([s.q for s in self.servos])
+
+    # ------------------------------------------------------------------------------ feedback
+    def sample(self, t_ns: int) -> ServoState:
+        """The bus cycle's reading at t_ns: encoder ticks of the output plus noise."""
+        u = self._u
+        res = self.tick_rad
+        n = self.noise_ticks
+        span = 2 * n + 1
+        qs = []
+        qds = []
+        for s in self.servos:
+            noise = min(int(u() * span), span - 1) - n
+            qs.append((round(s.q / res) + noise) * res)
+            qds.append(round(s.qd / res) * res)
+        recv = t_ns + round(self.latency_ns + (2.0 * u() - 1.0) * self.jitter_ns)
+        self.seq += 1
+        return ServoState(header=Header(stamp_ns=t_ns, recv_ns=recv, seq=self.seq,
+                                        source="servo"),
+                          q=tuple(qs), qd=tuple(qds), fresh=_FRESH)
