@@ -19,8 +19,8 @@ H = 0.5 * math.radians(PROF.backlash_deg)  # half the play
 STILL = ((0.0, 0.0, 0.0),) * 3  # omega_b, domega_b, a_w
 
 
-def _servo(q0=0.0, dt_backlash=None):
-    backlash = math.radians(PROF.backlash_deg) if dt_backlash is None else dt_backlash
+def _servo(q0=0.0, backlash=None):
+    backlash = math.radians(PROF.backlash_deg) if backlash is None else backlash
     return ServoModel(PROF.servo_tau_s, PROF.servo_speed_max_radps, backlash, -2.0, 2.0, q0)
 
 
@@ -300,5 +300,5 @@ def test_optional_acceleration_limit_trims_the_onset_only():
     assert qd.max() == pytest.approx(PROF.servo_speed_max_radps, abs=1e-9)
     assert abs(q[-1] - 1.0) < 1e-6 and q.max() <= 1.0 + 1e-12  # decel (<= 300) never binds
     # the profile's default has no limit: a saturating step jumps to full speed in one step
-    _, qd0 = _run(_servo(), 1.0, 0.01)
+    _, qd0 = _run(_servo(backlash=0.0), 1.0, 0.01)
     assert qd0[0] == pytest.approx(PROF.servo_speed_max_radps)
