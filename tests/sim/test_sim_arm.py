@@ -159,7 +159,9 @@ def test_truth_differs_from_nominal_within_the_profile_ranges():
     f = PROF.mass_frac
     assert ratios.min() >= 1 - f and ratios.max() <= 1 + f
     assert ratios.min() < 1 - 0.9 * f and ratios.max() > 1 + 0.9 * f  # the range is used
-    assert np.all(ratios.std(axis=0) > 0.4 * f / math.sqrt(3))  # each body drawn on its own
+    # each body drawn on its own: differences between bodies spread like two independent draws
+    sigma = f / math.sqrt(3)
+    assert np.all((ratios[:, 1:] - ratios[:, :1]).std(axis=0) > 1.0 * sigma)
     assert max(offsets) <= PROF.mount_offset_max_m
     assert max(offsets) > 0.9 * PROF.mount_offset_max_m
 
