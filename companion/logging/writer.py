@@ -464,6 +464,7 @@ class McapLog:
                     batch: list[tuple[str, int, bytes]] = []
                     while self._queue and len(batch) < 512:
                         self._take(batch)
+                        time.sleep(_YIELD_S)  # encoding holds the GIL too: let the tick in
                     if batch:
                         body = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
                         # blocks this thread only (and without the GIL) when the process lags
