@@ -4,7 +4,6 @@
 tick_hz: 250
 vehicle:
   mass_kg: 2.22
-  arm_mass_kg: 0.18
   inertia_kgm2: [0.025, 0.025, 0.045]
   rotor_max_thrust_n: 11.0
 aerial:
@@ -14,3 +13,7 @@ reference:
   max_accel_mps2: 0.2
 mission:
   - {kind: hover, target_w: [0, 0, 1], duration_s: 10}
+arm:
+  payload_kg: 0.0          # what the gripper holds at start
+arm_control:
+  start_q_rad: [1.5708, 0, 0, 0]   # hanging below the body

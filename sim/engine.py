@@ -20,13 +20,17 @@ import numpy as np
 
 from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
+from companion.dynamics.frames import rotmat
 from companion.msgs import Outputs
+from sim.arm import SimArm
 from sim.fcu import Fcu
 from sim.noise import Normals, Uniforms
 from sim.scenario import Scenario
 from sim.sensors import Imu, Link, Mocap, Px4Attitude
 from sim.truth import Truth, draw_truth
 from sim.vehicle import Vehicle
+
+ARM_HZ = 500.0
 
 
 @dataclass
@@ -70,20 +74,24 @@ class LockstepSim:
         self.log = log
         prof = scenario.profile
         ss = np.random.SeedSequence(seed)
-        r_truth, r_veh, r_imu, r_att, r_mocap, r_link, r_fcu = (np.random.default_rng(s)
-                                                                 for s in ss.spawn(7))
+        r_truth, r_veh, r_imu, r_att, r_mocap, r_link, r_fcu, r_arm = (
+            np.random.default_rng(s) for s in ss.spawn(8))
         self.truth = draw_truth(prof, r_truth)
+        comp = scenario.companion
+        g = prof.vehicle.gravity_mps2
+        self.arm = SimArm(comp.arm, prof.arm, r_arm, g, q0=comp.arm_control.start_q_rad,
+                          vehicle_com_b=self.truth.com_b)
+        self.arm.attach_payload(comp.arm.payload_kg)  # what the gripper holds at start
         st = scenario.header.start
         self.vehicle = Vehicle(self.truth, prof.vehicle, Normals(r_veh), st.p_w,
-                               math.radians(st.yaw_deg))
+                               math.radians(st.yaw_deg), carried_kg=self.arm.mass_kg)
         link = Link(prof.link, Uniforms(r_link))
         self.link = link
         self.imu = Imu(prof.imu, self.truth, Normals(r_imu), link)
         self.att = Px4Attitude(prof.attitude, Normals(r_att), link)
         self.mocap = Mocap(prof.mocap, Normals(r_mocap), Uniforms(r_mocap),
                            scenario.header.duration_s, scenario.companion.ekf.mocap_body_id)
-        hover = self.truth.mass_kg * prof.vehicle.gravity_mps2 / (
-            4 * self.truth.rotor_max_thrust_n)
+        hover = (self.truth.mass_kg + self.arm.mass_kg) * g / (4 * self.truth.rotor_max_thrust_n)
         self.fcu = Fcu(prof.fcu, hover)
         self._fcu_noise = Normals(r_fcu)
         self._fcu_sigma = self.imu.g_sigma
@@ -97,12 +105,19 @@ class LockstepSim:
         n_steps = round(sc.header.duration_s * 1e9 / dt_ns)
         tick_ns = sc.companion.tick_period_ns
         fcu_period = 1e9 / prof.fcu.loop_hz
-        veh, fcu, imu, att, mocap = self.vehicle, self.fcu, self.imu, self.att, self.mocap
+        veh, fcu, imu, att, mocap, arm = (self.vehicle, self.fcu, self.imu, self.att, self.mocap,
+                                          self.arm)
+        bus_ns = arm.latency_ns
+        # the arm (servo loops of 20 ms, its wrench through pinocchio) at 500 Hz is ample and
+        # halves its share of the step
+        arm_every = max(1, round(prof.physics_hz / ARM_HZ))
+        arm_dt = arm_every * dt
         pipe, box, log, link = self.pipeline, self.mailbox, self.log, self.link
         fnoise, fsig = self._fcu_noise, self._fcu_sigma
         # sensor phases: IMU and attitude half a step after the tick grid, like a free-running FCU
         next_imu = imu.period_ns // 2
         next_att = att.period_ns // 2
+        next_servo = arm.period_ns // 2
         next_tick = 0
         next_fcu = 0.0
         pending: list[tuple[int, int, object]] = []  # (arrival, n, setpoint) to the FCU
@@ -124,6 +139,9 @@ class LockstepSim:
                 m = mocap.sample(t, veh)
                 if m is not None:
                     box.put(m)
+            if t >= next_servo:
+                box.put(arm.sample(t))
+                next_servo += arm.period_ns
             if t >= next_tick:
                 inputs = box.drain(t)
                 c0 = clock()
@@ -133,6 +151,8 @@ class LockstepSim:
                     for msg in inputs:
                         log(msg, msg.header.recv_ns)
                     _log_outputs(log, out, t)
+                if out.joint_goals is not None:  # written on the bus's next cycle
+                    arm.set_goals(out.joint_goals.q, (t + bus_ns) * 1e-9)
                 if out.setpoint is not None:
                     n_sp += 1
                     heapq.heappush(pending, (t + link.delay_ns(), n_sp, out.setpoint))
@@ -147,6 +167,9 @@ class LockstepSim:
                 gyro = (w[0] + fsig * fnoise(), w[1] + fsig * fnoise(), w[2] + fsig * fnoise())
                 fcu.update(t * 1e-9, att.q_est(veh), gyro)
                 next_fcu += fcu_period
+            if k % arm_every == 0:
+                veh.ext_force_w, veh.ext_torque_b = arm.step(arm_dt, rotmat(veh.q), veh.w,
+                                                             veh.domega_b, veh.a_w)
             veh.step(dt, fcu.u)
         wall = time.perf_counter() - wall0
         occl = [(a * 1e-9, b * 1e-9) for a, b in mocap.occlusions]

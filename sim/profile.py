@@ -19,8 +19,6 @@ PROFILE_PATH = Path(__file__).resolve().parent.parent / "configs" / "sim" / "ref
 class VehicleTruth:
     mass_kg: float = param(2.22, "kg", 0.5, 10.0, "nominal chassis mass without the arm")
     mass_frac: float = param(0.03, "", 0.0, 0.5, "truth = nominal x (1 +- frac)")
-    arm_mass_kg: float = param(0.18, "kg", 0.0, 1.0, "arm mass (rigid while the arm is stowed)")
-    arm_mass_frac: float = param(0.05, "", 0.0, 0.5, "per-link mass spread")
     inertia_kgm2: Vec3 = param((0.025, 0.025, 0.045), "kg m^2", 1e-4, 1.0, "chassis inertia")
     inertia_frac: float = param(0.10, "", 0.0, 0.5, "per-axis spread")
     com_offset_max_m: float = param(0.005, "m", 0.0, 0.05, "centre-of-mass offset, any direction")

@@ -50,8 +50,7 @@ class Imu:
         for i in range(3):
             bg[i] += self.g_rw * n()
             ba[i] += self.a_rw * n()
-        w = veh.w
-        f = veh.specific_force_b
+        f, w = veh.imu_average()
         gs, as_ = self.g_sigma, self.a_sigma
         self.seq += 1
         return ImuSample(

@@ -14,7 +14,7 @@ Vec3 = tuple[float, float, float]
 
 @dataclass(frozen=True, slots=True)
 class Truth:
-    mass_kg: float  # all up, arm included
+    mass_kg: float  # the chassis without the arm (sim/arm.py draws the arm's own truth)
     inertia_kgm2: Vec3
     com_b: Vec3  # centre of mass relative to the body origin (geometric centre), body axes
     rotor_max_thrust_n: float  # at a full battery
@@ -30,15 +30,13 @@ def draw_truth(profile: SimProfile, rng: np.random.Generator) -> Truth:
     def spread(nominal: float, frac: float) -> float:
         return nominal * (1.0 + frac * rng.uniform(-1.0, 1.0))
 
-    # four links and the gripper, each +-5 %: the arm's total varies by less than 5 %
-    arm = sum(spread(v.arm_mass_kg / 5, v.arm_mass_frac) for _ in range(5))
     direction = rng.normal(size=3)
     direction /= np.linalg.norm(direction)
     com = direction * v.com_offset_max_m * rng.uniform() ** (1 / 3)  # uniform in the ball
     gb = math.radians(profile.imu.gyro_bias_max_dps)
     ab = profile.imu.accel_bias_max
     return Truth(
-        mass_kg=spread(v.mass_kg, v.mass_frac) + arm,
+        mass_kg=spread(v.mass_kg, v.mass_frac),
         inertia_kgm2=tuple(spread(i, v.inertia_frac) for i in v.inertia_kgm2),
         com_b=tuple(float(c) for c in com),
         rotor_max_thrust_n=spread(v.rotor_max_thrust_n, v.kt_frac),

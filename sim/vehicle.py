@@ -1,8 +1,9 @@
 """6-DOF rigid body of the vehicle with four rotors, on plain floats (see sim/noise.py for why).
 
 State: centre-of-mass position and velocity in world (z up), attitude q_wb, body rates, and the
-four rotor speeds as fractions of their maximum. The body origin (where mocap and the rotors are
-referenced) is the geometric centre; the centre of mass sits at `com_b` from it.
+four rotor speeds as fractions of their maximum. The mass is the chassis': the arm (sim/arm.py)
+acts through its reaction wrench, its weight included. The body origin (where mocap and the
+rotors are referenced) is the geometric centre; the centre of mass sits at `com_b` from it.
 
 Rotor i: thrust T_i = T_max * s_i^2 along +z_b (T = k_T w^2), first-order lag on the speed s_i,
 drag torque spin_i * kappa * T_i about z_b. PX4 linearises thrust (THR_MDL_FAC = 1), so the ESC is
@@ -26,7 +27,9 @@ _DIRS = ((1.0, -1.0, 1.0), (-1.0, 1.0, 1.0), (1.0, 1.0, -1.0), (-1.0, -1.0, -1.0
 
 class Vehicle:
     def __init__(self, truth: Truth, prof: VehicleTruth, normals: Normals,
-                 p_w=(0.0, 0.0, 1.0), yaw: float = 0.0):
+                 p_w=(0.0, 0.0, 1.0), yaw: float = 0.0, carried_kg: float = 0.0):
+        """`carried_kg`: mass hanging on the chassis through `ext_force_w` (the arm), only for
+        the initial hover speed of the rotors."""
         self.m = truth.mass_kg
         self.ixx, self.iyy, self.izz = truth.inertia_kgm2
         self.cx, self.cy, self.cz = truth.com_b
@@ -49,7 +52,7 @@ class Vehicle:
         self.p = [p_w[0] + c[0], p_w[1] + c[1], p_w[2] + c[2]]
         self.v = [0.0, 0.0, 0.0]
         self.w = [0.0, 0.0, 0.0]
-        hover = math.sqrt(self.m * self.g / (4 * self.tmax))
+        hover = math.sqrt((self.m + carried_kg) * self.g / (4 * self.tmax))
         self.s = [hover] * 4
         self.u_cmd = [hover * hover] * 4
         # external wrench (arm reaction, contact), applied at the centre of mass
@@ -57,6 +60,9 @@ class Vehicle:
         self.ext_torque_b = (0.0, 0.0, 0.0)
         # outputs of the last step, for the sensors
         self.specific_force_b = (0.0, 0.0, self.g)
+        self.a_w = (0.0, 0.0, 0.0)  # centre-of-mass acceleration, world, without gravity
+        self.domega_b = (0.0, 0.0, 0.0)
+        self._imu_acc = [0.0] * 7  # sums of specific force, rates, and the step count
         self.t_flight = 0.0
 
     # ---------------------------------------------------------------- what sensors see
@@ -71,6 +77,21 @@ class Vehicle:
         wr = (wy * r[2] - wz * r[1], wz * r[0] - wx * r[2], wx * r[1] - wy * r[0])
         d = qrotate(self.q, wr)
         return (self.v[0] + d[0], self.v[1] + d[1], self.v[2] + d[2])
+
+    def imu_average(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Mean specific force and body rate since the last call: what PX4 reports.
+
+        PX4's IMU pipeline integrates the kHz sensor into delta velocity and delta angle and
+        publishes their averages, so a 250 Hz vibration (here: servo goals stepped at the tick
+        rate) is averaged out instead of aliasing to a bias, as a 250 Hz point sample would.
+        """
+        a = self._imu_acc
+        n = a[6]
+        if n == 0.0:
+            return self.specific_force_b, (self.w[0], self.w[1], self.w[2])
+        out = (a[0] / n, a[1] / n, a[2] / n), (a[3] / n, a[4] / n, a[5] / n)
+        self._imu_acc = [0.0] * 7
+        return out
 
     def thrust_n(self) -> float:
         return self.tmax * sum(s * s for s in self.s)
@@ -125,7 +146,17 @@ class Vehicle:
         ay = (fw[1] + d[1] + efy) / m
         az = (fw[2] + d[2] + efz) / m - self.g
         # what an accelerometer at the CoM reads: all non-gravitational force / m, body axes
-        self.specific_force_b = qrotate_inv(q, (ax, ay, az + self.g))
+        sf = qrotate_inv(q, (ax, ay, az + self.g))
+        self.specific_force_b = sf
+        self.a_w = (ax, ay, az)
+        acc = self._imu_acc  # PX4 integrates its IMU between samples: see imu_average()
+        acc[0] += sf[0]
+        acc[1] += sf[1]
+        acc[2] += sf[2]
+        acc[3] += self.w[0]
+        acc[4] += self.w[1]
+        acc[5] += self.w[2]
+        acc[6] += 1.0
 
         self.v[0] = vx + ax * dt
         self.v[1] = vy + ay * dt
@@ -140,6 +171,7 @@ class Vehicle:
         dwx = (tx - (wy * izz * wz - wz * iyy * wy)) / ixx
         dwy = (ty - (wz * ixx * wx - wx * izz * wz)) / iyy
         dwz = (tz - (wx * iyy * wy - wy * ixx * wx)) / izz
+        self.domega_b = (dwx, dwy, dwz)
         wx += dwx * dt
         wy += dwy * dt
         wz += dwz * dt

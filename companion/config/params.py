@@ -7,6 +7,9 @@ never read from here. `companion check-config FILE` validates a file against thi
 from __future__ import annotations
 
 from companion.config.schema import config, items, param, section
+from companion.control.arm import ArmControlConfig
+from companion.control.torque_ff import Px4LoopModel
+from companion.dynamics.arm_params import ArmModelConfig
 
 Vec3 = tuple[float, float, float]
 
@@ -15,17 +18,11 @@ Vec3 = tuple[float, float, float]
 class VehicleModel:
     mass_kg: float = param(2.22, "kg", 0.5, 10.0,
                            "chassis mass without the arm (paper: 2.4 kg all up)")
-    arm_mass_kg: float = param(0.18, "kg", 0.0, 1.0,
-                               "arm mass carried rigidly while no arm model is active")
     inertia_kgm2: Vec3 = param((0.025, 0.025, 0.045), "kg m^2", 1e-4, 1.0,
                                "chassis inertia about the body axes")
     rotor_max_thrust_n: float = param(11.0, "N", 1.0, 50.0, "maximum thrust of one rotor")
     rotor_count: int = param(4, "", 4, 8, "number of rotors")
     gravity_mps2: float = param(9.80665, "m/s^2", 9.7, 9.9, "local gravity")
-
-    @property
-    def total_mass_kg(self) -> float:
-        return self.mass_kg + self.arm_mass_kg
 
     @property
     def max_thrust_n(self) -> float:
@@ -92,7 +89,10 @@ class AerialConfig:
                                   "pole/zero ratio of that lead (its high-frequency gain is 1/x)")
     rotor_drag_n_per_mps: float = param(0.3, "N/(m/s)", 0.0, 5.0,
                                         "nominal rotor drag compensated as feed-forward")
-    compensate_arm: bool = param(True, "", desc="subtract the arm reaction force (eq. 14)")
+    compensate_arm: bool = param(True, "", desc="subtract the arm reaction force (eq. 14) and "
+                                 "feed its torque forward (control/torque_ff.py); off: the arm "
+                                 "is taken as a rigid mass")
+    compensate_arm_torque: bool = param(True, "", desc="with compensate_arm: also the torque")
 
 
 @config
@@ -132,6 +132,15 @@ class Task:
     axis_w: Vec3 = param((0.0, 0.0, 1.0), "", -1.0, 1.0, "circle plane normal")
     speed_mps: float = param(0.0, "m/s", 0.0, 5.0, "cruise speed; 0 = the reference limit")
     turns: float = param(1.0, "", 0.0, 100.0, "circle turns")
+    arm_q_rad: tuple[float, ...] = param((), "rad", -6.3, 6.3,
+                                         "arm joint goal taken when the task starts (empty: keep)")
+    arm_tip_b_m: tuple[float, ...] = param((), "m", -1.0, 1.0,
+                                           "arm tip goal in the body frame, through the IK "
+                                           "(empty: keep)")
+    gripper: str = param("keep", "", choices=("keep", "open", "close"),
+                         desc="gripper command when the task starts")
+    payload_kg: float = param(-1.0, "kg", -1.0, 1.0,
+                              "mass now held in the gripper (e.g. after a grasp); -1: keep")
 
 
 @config
@@ -146,6 +155,9 @@ class CompanionConfig:
     tick_hz: float = param(250.0, "Hz", 50.0, 1000.0, "control tick rate")
     takeoff_ground_z_m: float = param(0.0, "m", -100.0, 100.0, "ground height at start")
     vehicle: VehicleModel = section(VehicleModel, "nominal vehicle model")
+    arm: ArmModelConfig = section(ArmModelConfig, "arm model (D-H, inertial parameters)")
+    arm_control: ArmControlConfig = section(ArmControlConfig, "arm motion and safe poses")
+    px4: Px4LoopModel = section(Px4LoopModel, "PX4's loops as the companion assumes them")
     ekf: EkfConfig = section(EkfConfig, "state estimator")
     aerial: AerialConfig = section(AerialConfig, "aerial-mode controller")
     thrust: ThrustModelConfig = section(ThrustModelConfig, "thrust model")

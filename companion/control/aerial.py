@@ -22,7 +22,6 @@ from companion.reference.trajectory import RefSample
 class AerialController:
     def __init__(self, cfg: AerialConfig, vehicle: VehicleModel):
         self.cfg = cfg
-        self.mass = vehicle.total_mass_kg
         self.g = vehicle.gravity_mps2
         self.max_tilt = math.radians(cfg.max_tilt_deg)
         self.reset()
@@ -32,10 +31,16 @@ class AerialController:
         self.int_v = [0.0, 0.0, 0.0]
         self.prev_ev: list[float] | None = None
         self.lead_lp: list[float] | None = None
+        self.a_cmd_w: Vec3 = (0.0, 0.0, 0.0)  # the acceleration asked for at the last update
 
-    def update(self, dt: float, p_w: Vec3, v_w: Vec3, ref: RefSample,
+    def update(self, dt: float, p_w: Vec3, v_w: Vec3, ref: RefSample, mass_kg: float,
                arm_force_w: Vec3 = (0.0, 0.0, 0.0)) -> tuple[Quat, float, Vec3]:
-        """Returns (attitude setpoint q_wb, collective thrust in N, rotor force in world)."""
+        """Returns (attitude setpoint q_wb, collective thrust in N, rotor force in world).
+
+        `mass_kg` is the mass whose motion the rotors must produce: the chassis alone when the
+        arm's reaction force (gravity included) is given in `arm_force_w` (eq. 1 and 14), the
+        chassis plus the arm when the arm is treated as a rigid mass.
+        """
         c = self.cfg
         a_cmd = [0.0, 0.0, 0.0]
         ev_now = [0.0, 0.0, 0.0]
@@ -53,12 +58,13 @@ class AerialController:
             d = 0.0 if self.prev_ev is None else (ev - self.prev_ev[i]) / dt
             a_cmd[i] = ref.a_w[i] + c.kp_vel[i] * ev + self.int_v[i] + c.kd_vel[i] * d
         self.prev_ev = ev_now
+        self.a_cmd_w = (a_cmd[0], a_cmd[1], a_cmd[2])
         ah = math.hypot(a_cmd[0], a_cmd[1])
         if ah > c.max_accel_mps2:
             a_cmd[0] *= c.max_accel_mps2 / ah
             a_cmd[1] *= c.max_accel_mps2 / ah
 
-        m = self.mass
+        m = mass_kg
         kd = c.rotor_drag_n_per_mps  # rotor drag opposes the horizontal velocity
         f = [m * a_cmd[0] + kd * ref.v_w[0] - arm_force_w[0],
              m * a_cmd[1] + kd * ref.v_w[1] - arm_force_w[1],

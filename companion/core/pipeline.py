@@ -11,8 +11,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from companion.config.params import CompanionConfig
+from companion.config.params import CompanionConfig, Task
 from companion.control.aerial import AerialController
+from companion.control.arm import ArmController
+from companion.control.torque_ff import TorqueFeedForward
+from companion.dynamics.arm import ArmModel
+from companion.dynamics.frames import qexp, qmul, rotmat
 from companion.estimation.ekf import Ekf
 from companion.estimation.thrust import ThrustModel
 from companion.modes import manager as modes
@@ -24,6 +28,7 @@ from companion.msgs import (
     Header,
     ImuSample,
     InputMsg,
+    JointGoals,
     MocapPose,
     ModeEvent,
     Outputs,
@@ -40,8 +45,12 @@ class Pipeline:
         self.cfg = cfg
         g = cfg.vehicle.gravity_mps2
         self.ekf = Ekf(cfg.ekf, g)
-        self.thrust = ThrustModel(cfg.thrust, cfg.vehicle)
+        self.arm_model = ArmModel(cfg.arm, g)
+        self.arm = ArmController(cfg.arm_control, self.arm_model)
+        self.thrust = ThrustModel(cfg.thrust, cfg.vehicle, self.total_mass_kg)
         self.aerial = AerialController(cfg.aerial, cfg.vehicle)
+        self.torque_ff = TorqueFeedForward(cfg.px4, cfg.vehicle.rotor_max_thrust_n)
+        self.task_index = -1
         self.modes = modes.ModeManager()
         self.trajectory: Trajectory | None = None
         self.mission_t0_ns: int | None = None
@@ -72,33 +81,97 @@ class Pipeline:
         event = self.modes.update(t_ns, est is not None and est.healthy)
         events: tuple[ModeEvent, ...] = (event,) if event else ()
         mode = self.modes.mode
+        t_m = 0.0 if self.mission_t0_ns is None else (t_ns - self.mission_t0_ns) * 1e-9
         if est is None or mode == modes.WAIT:
-            return Outputs(setpoint=None, joint_goals=None, estimate=est, debug=None,
-                           record=record, events=events)
+            return Outputs(setpoint=None, joint_goals=self._joint_goals(hdr, t_m), estimate=est,
+                           debug=None, record=record, events=events)
 
         if mode == modes.AERIAL:
             self._learn_thrust(imu, est.bias_accel_b[2])
         if self.trajectory is None:  # the mission starts where the estimator finds us
             self.trajectory = Trajectory(self.cfg.mission, self.cfg.reference, est.p_w)
             self.mission_t0_ns = t_ns
+            t_m = 0.0
         if mode == modes.FAILSAFE:
             ref = RefSample(est.p_w, (0.0, 0.0, -FAILSAFE_DESCENT_MPS), (0.0, 0.0, 0.0),
                             self.ref_yaw, -1)
             if event:
                 self.aerial.reset()
+                self.arm.go(t_m, self.cfg.arm_control.failsafe_q_rad, self._q_now(t_m))
         else:
-            ref = self.trajectory.sample((t_ns - self.mission_t0_ns) * 1e-9)
+            ref = self.trajectory.sample(t_m)
             self.ref_yaw = ref.yaw
-        q_sp, thrust_n, force_w = self.aerial.update(dt, est.p_w, est.v_w, ref)
+            if ref.task != self.task_index:
+                self.task_index = ref.task
+                self._start_task(self.cfg.mission[ref.task], t_m)
+
+        f0_w, n0_b = self._arm_wrench(est, t_m)
+        if self.cfg.aerial.compensate_arm:
+            mass, arm_force_w = self.cfg.vehicle.mass_kg, f0_w
+        else:  # the arm as a rigid mass: its weight, none of its dynamics
+            mass, arm_force_w = self.total_mass_kg, (0.0, 0.0, 0.0)
+        q_sp, thrust_n, force_w = self.aerial.update(dt, est.p_w, est.v_w, ref, mass,
+                                                     arm_force_w)
+        if self.cfg.aerial.compensate_arm and self.cfg.aerial.compensate_arm_torque:
+            q_sp = qmul(q_sp, qexp(*self.torque_ff.update(dt, n0_b)))
         u = self.thrust.to_normalized(thrust_n)
         self.thrust.command(u, dt)
         setpoint = AttitudeSetpoint(header=hdr, q_wb=q_sp, thrust=u, thrust_n=thrust_n)
         debug = ControlDebug(header=hdr, mode=mode, p_ref_w=ref.p_w, v_ref_w=ref.v_w,
                              a_ref_w=ref.a_w, yaw_ref=ref.yaw, force_w=force_w,
-                             arm_force_w=(0.0, 0.0, 0.0), hover_thrust=self.thrust.hover_thrust,
+                             arm_force_w=f0_w, arm_torque_b=n0_b,
+                             hover_thrust=self.thrust.hover_thrust,
                              thrust_scale=self.thrust.scale)
-        return Outputs(setpoint=setpoint, joint_goals=None, estimate=est, debug=debug,
-                       record=record, events=events)
+        return Outputs(setpoint=setpoint, joint_goals=self._joint_goals(hdr, t_m), estimate=est,
+                       debug=debug, record=record, events=events)
+
+    # ------------------------------------------------------------------------------ the arm
+    @property
+    def total_mass_kg(self) -> float:
+        """All up: chassis, arm, and what the gripper holds."""
+        return self.cfg.vehicle.mass_kg + self.arm_model.mass_kg
+
+    def _q_now(self, t_m: float) -> tuple[float, ...]:
+        """Measured joint angles when the bus delivers them, else where the arm was sent."""
+        s = self.last_servo
+        return s.q if s is not None and len(s.q) == 4 else self.arm.ref(t_m).q
+
+    def _arm_wrench(self, est, t_m: float):
+        """Force (world) and torque (body, about the body origin) of the arm on the vehicle,
+        eq. 13 with the vehicle's own motion: measured joints, the reference's q̈, the attitude
+        and rates from the estimator, the acceleration the controller asked for last tick."""
+        # a first-order servo trails a smooth reference by about its time constant
+        jref = self.arm.ref(t_m - self.cfg.arm_control.servo_lag_s)
+        s = self.last_servo
+        if s is not None and len(s.q) == 4 and all(s.fresh):
+            q, qd = s.q, s.qd
+        else:
+            q, qd = jref.q, jref.qd
+        R = rotmat(est.q_wb)
+        f0_b, n0_b = self.arm_model.base_wrench(q, qd, jref.qdd, R, est.omega_b,
+                                                (0.0, 0.0, 0.0), self.aerial.a_cmd_w,
+                                                at_body_origin=True)
+        fx, fy, fz = float(f0_b[0]), float(f0_b[1]), float(f0_b[2])
+        f0_w = (R[0][0] * fx + R[0][1] * fy + R[0][2] * fz,
+                R[1][0] * fx + R[1][1] * fy + R[1][2] * fz,
+                R[2][0] * fx + R[2][1] * fy + R[2][2] * fz)
+        return f0_w, (float(n0_b[0]), float(n0_b[1]), float(n0_b[2]))
+
+    def _start_task(self, task: Task, t_m: float) -> None:
+        if task.arm_q_rad:
+            self.arm.go(t_m, task.arm_q_rad, self._q_now(t_m))
+        elif task.arm_tip_b_m:
+            self.arm.go_tip_b(t_m, task.arm_tip_b_m, self._q_now(t_m))
+        if task.gripper != "keep":
+            self.arm.set_gripper(task.gripper == "close")
+        if task.payload_kg >= 0.0:
+            self.arm_model.set_payload(task.payload_kg)
+            self.thrust.set_mass(self.total_mass_kg)
+
+    def _joint_goals(self, hdr: Header, t_m: float) -> JointGoals:
+        j = self.arm.ref(t_m)
+        grip = self.arm.gripper if self.cfg.arm.gripper_servo_id is not None else None
+        return JointGoals(header=hdr, q=j.q, qd=j.qd, gripper=grip)
 
     @property
     def mission_done(self) -> bool:

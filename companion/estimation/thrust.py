@@ -16,10 +16,12 @@ from companion.config.params import ThrustModelConfig, VehicleModel
 
 
 class ThrustModel:
-    def __init__(self, cfg: ThrustModelConfig, vehicle: VehicleModel, motor_tau_s: float = 0.03):
+    def __init__(self, cfg: ThrustModelConfig, vehicle: VehicleModel, mass_kg: float,
+                 motor_tau_s: float = 0.03):
+        """`mass_kg`: all-up mass (chassis, arm, payload); `set_mass` when a payload changes."""
         self.cfg = cfg
         self.t_max = vehicle.max_thrust_n
-        self.mass = vehicle.total_mass_kg
+        self.mass = mass_kg
         self.g = vehicle.gravity_mps2
         hover = cfg.hover_thrust_init or self.mass * self.g / self.t_max
         self.scale = self.mass * self.g / (hover * self.t_max)
@@ -28,6 +30,9 @@ class ThrustModel:
         self.u_lagged = hover  # the commanded thrust through the nominal motor lag
         self.accepted = 0
         self.rejected = 0
+
+    def set_mass(self, mass_kg: float) -> None:
+        self.mass = mass_kg
 
     @property
     def hover_thrust(self) -> float:

@@ -93,8 +93,9 @@ class AttitudeSetpoint:
 @_msg
 class JointGoals:
     header: Header
-    q: tuple[float, ...]  # rad
-    qd: tuple[float, ...]  # rad/s feed-forward (0 when not used)
+    q: tuple[float, ...]  # rad, arm joints 1..4
+    qd: tuple[float, ...]  # rad/s of the reference (feed-forward; 0 at rest)
+    gripper: float | None = None  # rad; None: no gripper servo
 
 
 @_msg
@@ -124,7 +125,8 @@ class ControlDebug:
     a_ref_w: Vec3
     yaw_ref: float  # rad
     force_w: Vec3  # desired total rotor force in world, N
-    arm_force_w: Vec3  # arm reaction force compensated, N
+    arm_force_w: Vec3  # force of the arm on the vehicle (eq. 13, ^0f_0 in world), N
+    arm_torque_b: Vec3  # torque of the arm on the vehicle about the body origin, body axes, N m
     hover_thrust: float  # learnt normalised hover thrust
     thrust_scale: float  # learnt newtons-per-unit-thrust correction (1.0 = nominal map)
 

@@ -4,8 +4,6 @@ physics_hz: 1000
 vehicle:
   mass_kg: 2.22            # truth = nominal +- 3 %
   mass_frac: 0.03
-  arm_mass_kg: 0.18        # +- 5 % per link
-  arm_mass_frac: 0.05
   inertia_kgm2: [0.025, 0.025, 0.045]
   inertia_frac: 0.10
   com_offset_max_m: 0.005
@@ -60,7 +58,10 @@ arm:
   mount_offset_max_m: 0.003
   servo_tau_s: 0.020       # internal position loop
   servo_speed_max_radps: 6.0
-  servo_accel_max_radps2: 0   # 0 = none: the profile names no torque limit
+  # The profile names no torque limit, but a servo has one: an STS3215's ~1.9 N m stall torque
+  # over the arm's ~4e-3 kg m^2 about joint 1 is ~475 rad/s^2. Without it the first-order loop
+  # accelerates without bound at every 4 ms goal update (80 N spikes on the vehicle).
+  servo_accel_max_radps2: 400
   backlash_deg: 0.3
   encoder_ticks_per_rev: 4096  # 12 bit, 0.088 deg
   encoder_noise_ticks: 1

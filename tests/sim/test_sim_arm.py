@@ -269,9 +269,9 @@ def test_goals_take_effect_at_their_time():
     arm.set_goals((0.5, 0.0, 0.0, 0.0), 0.010)
     for _ in range(10):
         arm.step(DT, np.eye(3), *STILL)
-    assert arm.q[0] == 0.0
+    assert arm.q[0] == 0.0 and arm.servos[0].motor == 0.0
     arm.step(DT, np.eye(3), *STILL)
-    assert arm.q[0] > 0.0
+    assert arm.servos[0].motor > 0.0  # the motor starts (the output follows past the play)
     with pytest.raises(ValueError):
         arm.set_goals((0.1, 0.2), 0.0)
 

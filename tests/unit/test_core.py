@@ -42,21 +42,22 @@ def test_manual_clock_never_goes_back():
 
 def test_thrust_model_nominal_map_and_learning():
     veh = VehicleModel()
-    tm = ThrustModel(ThrustModelConfig(), veh)
-    assert tm.to_newtons(tm.hover_thrust) == pytest.approx(veh.total_mass_kg * veh.gravity_mps2)
+    m = 2.4
+    tm = ThrustModel(ThrustModelConfig(), veh, m)
+    assert tm.to_newtons(tm.hover_thrust) == pytest.approx(m * veh.gravity_mps2)
     assert tm.hover_thrust == pytest.approx(2.4 * 9.80665 / 44.0)
     # truth: 5 % more thrust per unit command; hold the command and feed what an IMU would read
     u = tm.hover_thrust
     for _ in range(2000):
         tm.command(u, 0.004)
-        tm.update(0.004, 1.05 * u * veh.max_thrust_n / veh.total_mass_kg)
+        tm.update(0.004, 1.05 * u * veh.max_thrust_n / m)
     assert tm.scale == pytest.approx(1.05, abs=2e-3)
-    assert tm.to_normalized(veh.total_mass_kg * veh.gravity_mps2) == pytest.approx(u / 1.05,
+    assert tm.to_normalized(m * veh.gravity_mps2) == pytest.approx(u / 1.05,
                                                                                    rel=3e-3)
 
 
 def test_thrust_model_rejects_a_bump():
-    tm = ThrustModel(ThrustModelConfig(), VehicleModel())
+    tm = ThrustModel(ThrustModelConfig(), VehicleModel(), 2.4)
     tm.command(tm.hover_thrust, 0.004)
     before = tm.scale
     tm.update(0.004, 60.0)  # a contact or a crash, not thrust
