@@ -29,6 +29,7 @@ from sim.scenario import Scenario
 from sim.sensors import Imu, Link, Mocap, Px4Attitude
 from sim.truth import Truth, draw_truth
 from sim.vehicle import Vehicle
+from sim.world import Grasp
 
 ARM_HZ = 500.0
 
@@ -64,6 +65,7 @@ class RunResult:
     tick_compute_ns: list[int]
     fcu_failsafe: bool
     counters: dict
+    objects: list = field(default_factory=list)
 
 
 class LockstepSim:
@@ -82,6 +84,9 @@ class LockstepSim:
         self.arm = SimArm(comp.arm, prof.arm, r_arm, g, q0=comp.arm_control.start_q_rad,
                           vehicle_com_b=self.truth.com_b)
         self.arm.attach_payload(comp.arm.payload_kg)  # what the gripper holds at start
+        self.objects = [Grasp(o) for o in prof.objects]
+        ac = comp.arm_control
+        self._grip_open, self._grip_closed = ac.gripper_open, ac.gripper_closed
         st = scenario.header.start
         self.vehicle = Vehicle(self.truth, prof.vehicle, Normals(r_veh), st.p_w,
                                math.radians(st.yaw_deg), carried_kg=self.arm.mass_kg)
@@ -152,7 +157,16 @@ class LockstepSim:
                         log(msg, msg.header.recv_ns)
                     _log_outputs(log, out, t)
                 if out.joint_goals is not None:  # written on the bus's next cycle
-                    arm.set_goals(out.joint_goals.q, (t + bus_ns) * 1e-9)
+                    jg = out.joint_goals
+                    arm.set_goals(jg.q, (t + bus_ns) * 1e-9)
+                    if jg.gripper is not None:
+                        closed = abs(jg.gripper - self._grip_closed) < abs(
+                            jg.gripper - self._grip_open)
+                        arm.set_gripper(closed, (t + bus_ns) * 1e-9)
+                if self.objects:
+                    tip = arm.tip_w(veh.body_origin_w(), rotmat(veh.q))
+                    for obj in self.objects:
+                        obj.update(t * 1e-9, tip, arm.gripper_closed, arm)
                 if out.setpoint is not None:
                     n_sp += 1
                     heapq.heappush(pending, (t + link.delay_ns(), n_sp, out.setpoint))
@@ -178,7 +192,7 @@ class LockstepSim:
                     "thrust_accepted": pipe.thrust.accepted,
                     "thrust_rejected": pipe.thrust.rejected}
         return RunResult(sc, self.seed, self.truth, trace, occl, events, wall, compute,
-                         fcu.failsafe, counters)
+                         fcu.failsafe, counters, self.objects)
 
     def _record(self, tr: Trace, t_ns: int, out: Outputs) -> None:
         veh = self.vehicle

@@ -57,4 +57,8 @@ def compute(r: RunResult) -> dict:
         "sim_rtf": dur / r.wall_s,
         "profile_modified": r.scenario.profile_modified,
         "counters": r.counters,
+        "objects": {o.spec.name: {"grasped": o.grasped_at_s is not None,
+                                  "held_at_end": o.held,
+                                  "p_w_final": [round(x, 4) for x in o.p_w]}
+                    for o in r.objects},
     }

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from companion.config.schema import config, load_file, param, section
+from companion.config.schema import config, items, load_file, param, section
 
 Vec3 = tuple[float, float, float]
 PROFILE_PATH = Path(__file__).resolve().parent.parent / "configs" / "sim" / "reference.yaml"
@@ -121,6 +121,17 @@ class ArmProfile:
 
 
 @config
+class GraspObject:
+    """An object a scenario puts in the world for the gripper to pick up."""
+
+    name: str = param("object", "", desc="label in the metrics")
+    p_w: Vec3 = param((0.0, 0.0, 0.0), "m", -100.0, 100.0, "where its grasp point rests")
+    mass_kg: float = param(0.03, "kg", 0.0, 2.0, "its mass")
+    grasp_radius_m: float = param(0.015, "m", 0.001, 0.2,
+                                  "the closing gripper takes it if the tip is this close")
+
+
+@config
 class SimProfile:
     physics_hz: float = param(1000.0, "Hz", 100.0, 10000.0, "fixed physics step")
     vehicle: VehicleTruth = section(VehicleTruth)
@@ -130,6 +141,7 @@ class SimProfile:
     mocap: MocapProfile = section(MocapProfile)
     link: LinkProfile = section(LinkProfile)
     arm: ArmProfile = section(ArmProfile)
+    objects: tuple[GraspObject, ...] = items(GraspObject, desc="graspable objects (scenarios)")
 
 
 def load_profile(path: str | Path = PROFILE_PATH, overrides: list[str] = ()) -> SimProfile:

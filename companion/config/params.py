@@ -137,6 +137,9 @@ class Task:
     arm_tip_b_m: tuple[float, ...] = param((), "m", -1.0, 1.0,
                                            "arm tip goal in the body frame, through the IK "
                                            "(empty: keep)")
+    arm_tip_w_m: tuple[float, ...] = param((), "m", -100.0, 100.0,
+                                           "arm tip goal in the world, through the IK for the "
+                                           "task's own pose (target_w, level, yaw_deg)")
     gripper: str = param("keep", "", choices=("keep", "open", "close"),
                          desc="gripper command when the task starts")
     payload_kg: float = param(-1.0, "kg", -1.0, 1.0,

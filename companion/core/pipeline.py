@@ -9,6 +9,7 @@ Order inside a tick: estimator (predict on each IMU sample, update on mocap, in 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 from companion.config.params import CompanionConfig, Task
@@ -162,6 +163,11 @@ class Pipeline:
             self.arm.go(t_m, task.arm_q_rad, self._q_now(t_m))
         elif task.arm_tip_b_m:
             self.arm.go_tip_b(t_m, task.arm_tip_b_m, self._q_now(t_m))
+        elif task.arm_tip_w_m:  # for the pose the task will hold: level, at target_w, yawed
+            c, s = math.cos(math.radians(task.yaw_deg)), math.sin(math.radians(task.yaw_deg))
+            d = [w - p for w, p in zip(task.arm_tip_w_m, task.target_w, strict=True)]
+            p_b = (c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
+            self.arm.go_tip_b(t_m, p_b, self._q_now(t_m))
         if task.gripper != "keep":
             self.arm.set_gripper(task.gripper == "close")
         if task.payload_kg >= 0.0:
