@@ -397,7 +397,7 @@ class ServoBusAdapter:
                 log.warning("servo bus: %s came back with torque off (power loss?): restarting",
                             j.name)
                 self._c["restarts"] += 1
-                self._started, self._next_start_ns = False, None
+                self._started, self._next_start_ns, self._state = False, None, "starting"
                 self._suspect.clear()
                 return
 

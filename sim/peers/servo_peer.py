@@ -119,8 +119,8 @@ class ServoPeer:
             present[self.gripper.id] = self._ticks(self.gripper, g, 0.0)
         with self._lock:
             self._present = present
-        if self.history is not None:
-            self.history.append((time.monotonic_ns(), q, qd))
+            if self.history is not None:  # stamped inside the lock: ordered with every read
+                self.history.append((time.monotonic_ns(), q, qd))
 
     def start_physics(self, rate_hz: float = 500.0, max_catchup_steps: int = 50) -> None:
         """Step the arm on a still base at `rate_hz` against the wall clock (own thread). A late
