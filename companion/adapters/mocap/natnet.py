@@ -47,6 +47,7 @@ latency the frame itself reports (the network leg on top of it is not known and 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import socket
 import struct
@@ -531,7 +532,7 @@ class NatNetSource:
         self._server_ip = info[0][4][0]
         transports = []
         try:
-            cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            cmd = self._socket()
             cmd.bind((self.local, 0))
             self._cmd, _ = await loop.create_datagram_endpoint(lambda: _Endpoint(self), sock=cmd)
             transports.append(self._cmd)
@@ -545,8 +546,15 @@ class NatNetSource:
                 t.close()
             self._cmd = None
 
-    def _multicast_socket(self) -> socket.socket:
+    @staticmethod
+    def _socket() -> socket.socket:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):  # room for many frames if the loop stalls (GC, a tick)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        return s
+
+    def _multicast_socket(self) -> socket.socket:
+        s = self._socket()
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # several clients on one host
         s.bind(("", self.data_port))
         s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
@@ -620,7 +628,7 @@ class NatNetSource:
 
     def _latency_ns(self, f: FrameOfData) -> int:
         hz = self.server_info.clock_hz if self.server_info else None
-        if hz and 0 < f.stamp_mid_exposure <= f.stamp_transmit:
+        if hz and f.stamp_transmit > 0 and f.stamp_mid_exposure <= f.stamp_transmit:
             lat = round((f.stamp_transmit - f.stamp_mid_exposure) * 1e9 / hz)
             if lat < 1_000_000_000:  # a second of latency is a broken clock, not a frame
                 self.last_latency_s = lat * 1e-9
