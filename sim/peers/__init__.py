@@ -1,2 +1,1 @@
-"""Wire-protocol peers of the simulator for the HIL dry run (the real service's live adapters
-talk to these over the robot's own protocols)."""
+"""Wire-protocol peers of the simulator for the HIL dry run (PX4 over MAVLink, ...)."""
