@@ -154,6 +154,7 @@ class NatNetServer:
         self.clients: dict[tuple[str, int], int] = {}  # address -> last heard, wall ns
         self.frame_number = 0
         self.last_frame: bytes | None = None
+        self._models_changed = False
         self.c = {"requests": 0, "connects": 0, "modeldefs": 0, "keepalives": 0, "frames": 0,
                   "datagrams": 0, "unrecognized": 0, "malformed": 0, "send_errors": 0}
         self._cmd: asyncio.DatagramTransport | None = None
@@ -223,6 +224,11 @@ class NatNetServer:
         if reply is not None and self._cmd is not None:
             self._cmd.sendto(reply, addr)
 
+    def set_bodies(self, bodies: Mapping[int, str]) -> None:
+        """Change the rigid-body list; the next frame says so (params 0x02), as Motive's do."""
+        self.bodies = dict(bodies)
+        self._models_changed = True
+
     # ---------------------------------------------------------------- data
     def send_frame(self, t_ns: int, poses: Sequence[MocapPose], latency_s: float,
                    frame_number: int | None = None) -> int:
@@ -239,7 +245,8 @@ class NatNetServer:
         data = encode_frame(frame_number=self.frame_number, bodies=bodies, version=self.version,
                             marker_sets=marker_sets, timestamp_s=t_ns * 1e-9,
                             stamp_mid_exposure=mid, stamp_data_received=mid + lat // 2,
-                            stamp_transmit=mid + lat)
+                            stamp_transmit=mid + lat, params=0x02 if self._models_changed else 0)
+        self._models_changed = False
         self.last_frame = data
         self.c["frames"] += 1
         return self.send_raw(data)

@@ -133,6 +133,23 @@ def test_by_name_from_model_definitions():
 
 
 @pytest.mark.timeout(15)
+def test_renamed_bodies_followed_when_the_frame_says_models_changed():
+    async def main():
+        r = await rig(bodies=["ground"])
+        await until(lambda: r.source.c["modeldefs"] >= 1)
+        await r.frame([pose(1), pose(2)])
+        assert [m.body_id for m in r.got] == [2]
+        r.server.set_bodies({1: "ground", 2: "drone"})  # the names swap ids in Motive
+        await r.frame([pose(1), pose(2)])  # still by the old map: the new one is not known yet
+        await until(lambda: r.source.c["modeldefs"] >= 2)
+        await r.frame([pose(1), pose(2)])
+        assert [m.body_id for m in r.got] == [2, 2, 1]
+        await stop(r)
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(15)
 def test_unknown_name_stays_unresolved_and_counted():
     async def main():
         r = await rig(bodies=["nothing"])
