@@ -16,13 +16,23 @@ from __future__ import annotations
 
 import math
 
-from companion.dynamics.frames import qmul, qnormalize, qrotate, qrotate_inv
+from companion.dynamics.frames import qmul, qnormalize, qrotate
 from sim.noise import Normals
 from sim.profile import VehicleTruth
 from sim.truth import Truth
 
+DIST_STEP_S = 0.01
+
 # Quad-X in FLU body axes, PX4 motor numbering; spin +1 = reaction torque along +z_b.
 _DIRS = ((1.0, -1.0, 1.0), (-1.0, 1.0, 1.0), (1.0, 1.0, -1.0), (-1.0, -1.0, -1.0))
+
+
+def _spin_up(s: list[float], i: int, u: float, sag: float, k: float) -> float:
+    """Rotor i's speed fraction after the first-order lag toward sqrt(u * sag); returns s^2."""
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    si = s[i] + (math.sqrt(u * sag) - s[i]) * k
+    s[i] = si
+    return si * si
 
 
 class Vehicle:
@@ -46,6 +56,9 @@ class Vehicle:
         self.dist_tau = prof.dist_tau_s
         self._n = normals
         self.dist_w = [0.0, 0.0, 0.0]
+        self._dist_t = 0.0
+        self._dt = -1.0
+        self._k_motor = 0.0
         # state (centre of mass)
         self.q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         c = qrotate(self.q, truth.com_b)
@@ -96,74 +109,88 @@ class Vehicle:
     def thrust_n(self) -> float:
         return self.tmax * sum(s * s for s in self.s)
 
+    def _disturbance(self, dt: float) -> list[float]:
+        """Ornstein-Uhlenbeck force per axis, exact discretisation, drawn every 10 ms: a 1 s
+        correlation time needs no finer steps, and it saves two thirds of the step's draws."""
+        self._dist_t += dt
+        if self._dist_t >= DIST_STEP_S - 1e-12:
+            h, self._dist_t = self._dist_t, 0.0
+            a = math.exp(-h / self.dist_tau)
+            b = self.dist_sigma * math.sqrt(1.0 - a * a)
+            n, d = self._n, self.dist_w
+            d[0] = a * d[0] + b * n()
+            d[1] = a * d[1] + b * n()
+            d[2] = a * d[2] + b * n()
+        return self.dist_w
+
     # ---------------------------------------------------------------- dynamics
     def step(self, dt: float, u: list[float]) -> None:
         """Advance by dt with normalised motor commands u (PX4 actuator outputs in [0, 1])."""
         self.t_flight += dt
         sag = 1.0 - self.sag_frac * min(1.0, self.t_flight / self.sag_time)
-        k = 1.0 - math.exp(-dt / self.tau_m)
+        if dt != self._dt:  # the physics step is fixed: the exponentials once
+            self._dt = dt
+            self._k_motor = 1.0 - math.exp(-dt / self.tau_m)
+        k = self._k_motor
         s = self.s
         tmax = self.tmax
-        thrust = [0.0] * 4
-        for i in range(4):
-            ui = u[i]
-            ui = 0.0 if ui < 0.0 else (1.0 if ui > 1.0 else ui)
-            s[i] += (math.sqrt(ui * sag) - s[i]) * k
-            thrust[i] = tmax * s[i] * s[i]
-        total = thrust[0] + thrust[1] + thrust[2] + thrust[3]
+        t0, t1, t2, t3 = (tmax * _spin_up(s, i, u[i], sag, k) for i in range(4))
+        total = t0 + t1 + t2 + t3
 
-        # torques about the centre of mass, body axes
+        # torques about the centre of mass, body axes (the rotors are in the z_b = 0 plane, so
+        # a CoM offset along z_b adds no torque from the thrust)
+        (r0x, r0y, sp0), (r1x, r1y, sp1), (r2x, r2y, sp2), (r3x, r3y, sp3) = self.rotors
         cx, cy = self.cx, self.cy
-        tx = ty = tz = 0.0
-        for (rx, ry, spin), ti in zip(self.rotors, thrust, strict=True):
-            tx += (ry - cy) * ti
-            ty -= (rx - cx) * ti
-            tz += spin * self.kappa * ti
-        # thrust acts above/below the CoM too: lever of the cz offset is along z, no torque
         etx, ety, etz = self.ext_torque_b
-        tx += etx
-        ty += ety
-        tz += etz
+        tx = (r0y - cy) * t0 + (r1y - cy) * t1 + (r2y - cy) * t2 + (r3y - cy) * t3 + etx
+        ty = -((r0x - cx) * t0 + (r1x - cx) * t1 + (r2x - cx) * t2 + (r3x - cx) * t3) + ety
+        tz = self.kappa * (sp0 * t0 + sp1 * t1 + sp2 * t2 + sp3 * t3) + etz
 
-        q = self.q
+        # rotation matrix once, for every frame change of the step
+        qw, qx, qy, qz = self.q
+        r00 = 1 - 2 * (qy * qy + qz * qz)
+        r01 = 2 * (qx * qy - qw * qz)
+        r02 = 2 * (qx * qz + qw * qy)
+        r10 = 2 * (qx * qy + qw * qz)
+        r11 = 1 - 2 * (qx * qx + qz * qz)
+        r12 = 2 * (qy * qz - qw * qx)
+        r20 = 2 * (qx * qz - qw * qy)
+        r21 = 2 * (qy * qz + qw * qx)
+        r22 = 1 - 2 * (qx * qx + qy * qy)
         vx, vy, vz = self.v
-        vb = qrotate_inv(q, (vx, vy, vz))
-        fb = (-self.drag * vb[0], -self.drag * vb[1], total)  # rotor drag: horizontal in body
-        fw = qrotate(q, fb)
+        # rotor drag: horizontal in body, against the body-frame velocity
+        fbx = -self.drag * (r00 * vx + r10 * vy + r20 * vz)
+        fby = -self.drag * (r01 * vx + r11 * vy + r21 * vz)
 
-        # Ornstein-Uhlenbeck disturbance, exact discretisation
-        a = math.exp(-dt / self.dist_tau)
-        b = self.dist_sigma * math.sqrt(1.0 - a * a)
-        n = self._n
-        d = self.dist_w
-        d[0] = a * d[0] + b * n()
-        d[1] = a * d[1] + b * n()
-        d[2] = a * d[2] + b * n()
-
+        d = self._disturbance(dt)
         efx, efy, efz = self.ext_force_w
         m = self.m
-        ax = (fw[0] + d[0] + efx) / m
-        ay = (fw[1] + d[1] + efy) / m
-        az = (fw[2] + d[2] + efz) / m - self.g
+        ax = (r00 * fbx + r01 * fby + r02 * total + d[0] + efx) / m
+        ay = (r10 * fbx + r11 * fby + r12 * total + d[1] + efy) / m
+        azg = (r20 * fbx + r21 * fby + r22 * total + d[2] + efz) / m  # az + g
+        az = azg - self.g
         # what an accelerometer at the CoM reads: all non-gravitational force / m, body axes
-        sf = qrotate_inv(q, (ax, ay, az + self.g))
+        sf = (r00 * ax + r10 * ay + r20 * azg, r01 * ax + r11 * ay + r21 * azg,
+              r02 * ax + r12 * ay + r22 * azg)
         self.specific_force_b = sf
         self.a_w = (ax, ay, az)
         acc = self._imu_acc  # PX4 integrates its IMU between samples: see imu_average()
+        w = self.w
         acc[0] += sf[0]
         acc[1] += sf[1]
         acc[2] += sf[2]
-        acc[3] += self.w[0]
-        acc[4] += self.w[1]
-        acc[5] += self.w[2]
+        acc[3] += w[0]
+        acc[4] += w[1]
+        acc[5] += w[2]
         acc[6] += 1.0
 
-        self.v[0] = vx + ax * dt
-        self.v[1] = vy + ay * dt
-        self.v[2] = vz + az * dt
-        self.p[0] += self.v[0] * dt
-        self.p[1] += self.v[1] * dt
-        self.p[2] += self.v[2] * dt
+        v, p = self.v, self.p
+        v[0] = vx + ax * dt
+        v[1] = vy + ay * dt
+        v[2] = vz + az * dt
+        p[0] += v[0] * dt
+        p[1] += v[1] * dt
+        p[2] += v[2] * dt
 
         wx, wy, wz = self.w
         ixx, iyy, izz = self.ixx, self.iyy, self.izz
@@ -177,4 +204,4 @@ class Vehicle:
         wz += dwz * dt
         self.w[0], self.w[1], self.w[2] = wx, wy, wz
         h = 0.5 * dt
-        self.q = qnormalize(qmul(q, (1.0, wx * h, wy * h, wz * h)))
+        self.q = qnormalize(qmul((qw, qx, qy, qz), (1.0, wx * h, wy * h, wz * h)))

@@ -72,10 +72,10 @@ class EkfConfig:
 class AerialConfig:
     """Cascaded position/velocity PID with reference feed-forward (paper IV-A)."""
 
-    kp_pos: Vec3 = param((3.0, 3.0, 4.0), "1/s", 0.0, 20.0, "position -> velocity gain")
+    kp_pos: Vec3 = param((3.5, 3.5, 4.0), "1/s", 0.0, 20.0, "position -> velocity gain")
     ki_pos: Vec3 = param((0.0, 0.0, 0.0), "1/s^2", 0.0, 20.0, "position integral gain")
-    kp_vel: Vec3 = param((5.0, 5.0, 8.0), "1/s", 0.0, 50.0, "velocity -> acceleration gain")
-    ki_vel: Vec3 = param((8.0, 8.0, 10.0), "1/s^2", 0.0, 50.0, "velocity integral gain")
+    kp_vel: Vec3 = param((6.0, 6.0, 8.0), "1/s", 0.0, 50.0, "velocity -> acceleration gain")
+    ki_vel: Vec3 = param((10.0, 10.0, 10.0), "1/s^2", 0.0, 50.0, "velocity integral gain")
     kd_vel: Vec3 = param((0.0, 0.0, 0.0), "", 0.0, 5.0, "velocity derivative gain")
     vel_int_limit_mps2: float = param(2.0, "m/s^2", 0.0, 10.0,
                                       "clamp of the velocity integrator's acceleration")
@@ -85,6 +85,8 @@ class AerialConfig:
     att_lead_s: float = param(0.14, "s", 0.0, 1.0,
                               "lead on the horizontal force to cancel PX4's attitude lag "
                               "(about 1/MC_ROLL_P); 0 = off")
+    att_lead2_s: float = param(0.04, "s", 0.0, 1.0,
+                               "a second lead stage, for the rate loop and motor lag; 0 = off")
     att_lead_ratio: float = param(0.15, "", 0.05, 1.0,
                                   "pole/zero ratio of that lead (its high-frequency gain is 1/x)")
     rotor_drag_n_per_mps: float = param(0.3, "N/(m/s)", 0.0, 5.0,

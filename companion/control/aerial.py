@@ -70,7 +70,9 @@ class AerialController:
              m * a_cmd[1] + kd * ref.v_w[1] - arm_force_w[1],
              m * (a_cmd[2] + self.g) - arm_force_w[2]]
         if c.att_lead_s > 0.0:
-            self._lead(f, dt)
+            self._lead(f, dt, c.att_lead_s, c.att_lead_ratio, 0)
+        if c.att_lead2_s > 0.0:
+            self._lead(f, dt, c.att_lead2_s, c.att_lead_ratio, 1)
         f[2] = max(f[2], 0.1 * m * self.g)  # never ask to push down
         # tilt limit: keep the vertical component, shorten the horizontal one
         fh = math.hypot(f[0], f[1])
@@ -82,21 +84,22 @@ class AerialController:
         q_sp = attitude_from_thrust_axis((f[0], f[1], f[2]), ref.yaw)
         return q_sp, thrust, (f[0], f[1], f[2])
 
-    def _lead(self, f: list[float], dt: float) -> None:
-        """Lead (1 + T s) / (1 + a T s) on the horizontal force, in place.
+    def _lead(self, f: list[float], dt: float, T: float, ratio: float, stage: int) -> None:
+        """Lead (1 + T s) / (1 + a T s) on the horizontal force, in place (`stage` 0 or 1).
 
         PX4's attitude loop is a P controller (rate_sp = MC_ROLL_P * error): the tilt follows the
-        setpoint with a lag of about 1/MC_ROLL_P, which is what limits the position loop's
-        bandwidth and so its disturbance rejection. The lead cancels most of that lag; its
+        setpoint with a lag of about 1/MC_ROLL_P, and the rate loop and the motors add a few tens
+        of ms more. Those lags are what limit the position loop's bandwidth, and so its rejection
+        of disturbances. Stage 0 cancels most of the attitude lag, stage 1 the rest; each one's
         high-frequency gain is limited to 1/a so sensor noise is not amplified without bound.
         Written as x + (1/a - 1) (x - lowpass_{aT}(x)).
         """
-        c = self.cfg
-        tau_lp = c.att_lead_ratio * c.att_lead_s
+        tau_lp = ratio * T
         if self.lead_lp is None:
-            self.lead_lp = [f[0], f[1]]
+            self.lead_lp = [[f[0], f[1]], [f[0], f[1]]]
+        lp = self.lead_lp[stage]
         k = dt / (tau_lp + dt)
-        gain = 1.0 / c.att_lead_ratio - 1.0
+        gain = 1.0 / ratio - 1.0
         for i in range(2):
-            self.lead_lp[i] += k * (f[i] - self.lead_lp[i])
-            f[i] += gain * (f[i] - self.lead_lp[i])
+            lp[i] += k * (f[i] - lp[i])
+            f[i] += gain * (f[i] - lp[i])
