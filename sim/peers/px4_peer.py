@@ -144,6 +144,8 @@ class Px4Peer:
         self.main_mode, self.sub_mode = MAIN_POSCTL, 0
         self.failsafe = False
         self.failsafe_count = 0
+        self.hold_yaw: float | None = None
+        self._yaw_now: float | None = None  # heading of PX4's attitude estimate, last emit
         self.intervals = dict(self.DEFAULT_INTERVALS)
         self._due: dict[int, int] = {}
         self.last_sp_ns: int | None = None
@@ -156,7 +158,8 @@ class Px4Peer:
         self.applied: deque = deque(maxlen=history)  # (now_ns, q ENU/FLU, thrust) to the Fcu
         self.odometry: deque = deque(maxlen=history)  # (now_ns, dict)
         self.commands: deque = deque(maxlen=history)  # (command, result)
-        self.counts: dict[str, int] = {}
+        self.counts: dict[str, int] = {}  # received, by message name
+        self.sent_counts: dict[int, int] = {}  # streamed, by message id
         self.bad_frames = 0
         # TIMESYNC: the client's clock = ours + client_offset_ns (from our requests)
         self._ts_sent: dict[int, None] = {}
@@ -225,9 +228,14 @@ class Px4Peer:
                 self.failsafe = True
                 self.failsafe_count += 1
                 self.main_mode, self.sub_mode = MAIN_AUTO, SUB_LAND
+                self.hold_yaw = None
         if self.main_mode == MAIN_OFFBOARD:
             return  # the Fcu flies the last setpoint (its own loss timer runs as well)
-        yaw = yaw_of(self.fcu.q_sp if self.fcu.q_sp else (1.0, 0.0, 0.0, 0.0))
+        if self._yaw_now is None:
+            return  # nothing emitted yet: no attitude estimate to hold
+        if self.hold_yaw is None:  # PX4's hold modes keep the heading they were entered with
+            self.hold_yaw = self._yaw_now
+        yaw = self.hold_yaw
         level = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         descend = self.main_mode == MAIN_AUTO and self.sub_mode == SUB_LAND
         self.fcu.set_setpoint(level, self.hover * (0.9 if descend else 1.0), t)
@@ -261,6 +269,7 @@ class Px4Peer:
                 if self.main_mode == MAIN_OFFBOARD and not self._setpoint_recent(now_ns):
                     return T  # PX4's arming check: offboard without a setpoint stream
                 self.armed = True
+                self.hold_yaw = None  # the heading at take-off, not at power-on
             else:
                 self.armed = False
             return A
@@ -278,10 +287,12 @@ class Px4Peer:
             if main in (MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_ACRO, MAIN_STAB) or (
                     main == MAIN_AUTO and sub in (2, 3, 4, 5, 6)):
                 self.main_mode, self.sub_mode = main, (sub if main == MAIN_AUTO else 0)
+                self.hold_yaw = None
                 return A
             return D
         if cmd == mav.MAV_CMD_NAV_LAND:
             self.main_mode, self.sub_mode = MAIN_AUTO, SUB_LAND
+            self.hold_yaw = None
             return A
         if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             msgid, interval = int(p[0]), p[1]
@@ -407,6 +418,7 @@ class Px4Peer:
         """Send every stream that is due at `now_ns`; returns the number of frames sent."""
         if self._unix_minus_boot_ns is None:
             self._unix_minus_boot_ns = time.time_ns() - now_ns
+        self._yaw_now = yaw_of(self.att.q_est(vehicle))
         sent = 0
         due = self._due
         for msgid, interval_us in self.intervals.items():
@@ -426,6 +438,7 @@ class Px4Peer:
             else:
                 due[msgid] = nxt if nxt > now_ns else now_ns + interval
             self._emit_one(msgid, now_ns, vehicle)
+            self.sent_counts[msgid] = self.sent_counts.get(msgid, 0) + 1
             sent += 1
         return sent
 

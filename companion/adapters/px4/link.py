@@ -419,6 +419,7 @@ class Px4Link:
         self._sp_stream_start_ns: int | None = None
         self._mocap_last_ns: int | None = None
         self.rx_counts: dict[str, int] = {}
+        self._hb_in_chunk = False
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:
@@ -491,13 +492,12 @@ class Px4Link:
             recv_ns = self.clock.now_ns()
             c["rx_datagrams"] += 1
             c["rx_bytes"] += len(data)
-            got_px4 = False
+            self._hb_in_chunk = False
             for m in self._parser.feed(data, tx.datagram):
                 h = m._header
                 if h.srcSystem != self.px4_sysid:
                     c["foreign_sysid"] += 1
                     continue
-                got_px4 = True
                 c["rx_frames"] += 1
                 name = m._type
                 self.rx_counts[name] = self.rx_counts.get(name, 0) + 1
@@ -511,8 +511,10 @@ class Px4Link:
                     handler(m, recv_ns)
                 except Exception:  # a handler bug must not kill the reader; counted
                     c["handler_errors"] += 1
-            if got_px4 and addr is not None and not tx.fixed_remote:
-                tx.remote = addr  # udpin: answer wherever PX4 talks from
+            if self._hb_in_chunk and addr is not None and not tx.fixed_remote:
+                # udpin: answer wherever PX4's heartbeat comes from (not any frame claiming
+                # sysid 1, so one spoofed datagram cannot divert our stream for long)
+                tx.remote = addr
 
     def _stamp(self, px4_ns: int, recv_ns: int) -> int:
         off = self.sync.offset_ns
@@ -553,6 +555,7 @@ class Px4Link:
         if m.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
             return  # a GCS or companion on the vehicle's system id, not the autopilot
         self._c["heartbeats"] += 1
+        self._hb_in_chunk = True
         self.last_heartbeat_ns = recv_ns
         self.base_mode, self.custom_mode = m.base_mode, m.custom_mode
         self.armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
