@@ -487,34 +487,47 @@ class Px4Link:
         tx = self._tx
         if tx is None:
             return
-        c = self._c
         for data, addr in tx.read():
-            recv_ns = self.clock.now_ns()
-            c["rx_datagrams"] += 1
-            c["rx_bytes"] += len(data)
-            self._hb_in_chunk = False
-            for m in self._parser.feed(data, tx.datagram):
-                h = m._header
-                if h.srcSystem != self.px4_sysid:
-                    c["foreign_sysid"] += 1
-                    continue
-                c["rx_frames"] += 1
-                name = m._type
-                self.rx_counts[name] = self.rx_counts.get(name, 0) + 1
-                handler = self._handlers.get(type(m))
-                if handler is None:
-                    continue
-                if h.srcComponent != self.px4_compid and handler is not self._on_timesync:
-                    c["other_component"] += 1
-                    continue
-                try:
-                    handler(m, recv_ns)
-                except Exception:  # a handler bug must not kill the reader; counted
-                    c["handler_errors"] += 1
-            if self._hb_in_chunk and addr is not None and not tx.fixed_remote:
-                # udpin: answer wherever PX4's heartbeat comes from (not any frame claiming
-                # sysid 1, so one spoofed datagram cannot divert our stream for long)
-                tx.remote = addr
+            self.feed(data, self.clock.now_ns(), addr)
+
+    def feed(self, data: bytes, recv_ns: int, addr=None, put: Put | None = None) -> None:
+        """Handle one datagram (or serial chunk) received at `recv_ns`: what the reader does
+        with each read. Public for benchmarks and for replaying captured bytes, with `put`
+        receiving the messages when `run()` is not running."""
+        if put is not None and self._put is None:
+            self._put = put
+            try:
+                self.feed(data, recv_ns, addr)
+            finally:
+                self._put = None
+            return
+        tx = self._tx
+        c = self._c
+        c["rx_datagrams"] += 1
+        c["rx_bytes"] += len(data)
+        self._hb_in_chunk = False
+        for m in self._parser.feed(data, tx is None or tx.datagram):
+            h = m._header
+            if h.srcSystem != self.px4_sysid:
+                c["foreign_sysid"] += 1
+                continue
+            c["rx_frames"] += 1
+            name = m._type
+            self.rx_counts[name] = self.rx_counts.get(name, 0) + 1
+            handler = self._handlers.get(type(m))
+            if handler is None:
+                continue
+            if h.srcComponent != self.px4_compid and handler is not self._on_timesync:
+                c["other_component"] += 1
+                continue
+            try:
+                handler(m, recv_ns)
+            except Exception:  # a handler bug must not kill the reader; counted
+                c["handler_errors"] += 1
+        if self._hb_in_chunk and addr is not None and tx is not None and not tx.fixed_remote:
+            # udpin: answer wherever PX4's heartbeat comes from (not any frame claiming
+            # sysid 1, so one spoofed datagram cannot divert our stream for long)
+            tx.remote = addr
 
     def _stamp(self, px4_ns: int, recv_ns: int) -> int:
         off = self.sync.offset_ns
