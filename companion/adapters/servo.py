@@ -342,7 +342,10 @@ class ServoBusAdapter:
             self._c["withheld"] += 1
             return
         now = self.clock.now_ns()
-        stamp = min(requests) + self._tx_wire_ns if requests else now
+        if requests:
+            stamp = min(requests) + self._tx_wire_ns
+        else:  # no reply: when the servos would have sampled (a failed port returns sooner)
+            stamp = min(fb.t_ns + self._tx_wire_ns, now)
         msg = ServoState(
             header=Header(stamp_ns=stamp, recv_ns=max(replies) if replies else now, seq=cycle,
                           source="servo"),
