@@ -282,6 +282,7 @@ class ServoBusAdapter:
             self._c["internal_errors"] += 1
             log.exception("servo bus stop failed")
         self.bus.port.close()
+        self._started = False  # a later start() begins with a safe start again
         self._state = "stopped"
         self._health = self._snapshot()
 

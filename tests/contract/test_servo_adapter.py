@@ -245,3 +245,7 @@ def test_start_waits_for_the_port_and_stop_turns_torque_off_when_asked():
         assert h.state == "stopped" and h.safe_pose_reached and h.torque_off
         assert near(adapter.latest.q, (0.0,) * 4, adapter.cfg.stop_tolerance_rad)
         assert not any(peer.emulator.servo(j.id).torque_enabled for j in adapter.joints)
+        adapter.start()  # again: a new safe start, not the old goals
+        wait_until(lambda: adapter.health().ok and adapter.counters()["starts"] == 2,
+                   "a second start")
+        assert all(peer.emulator.servo(j.id).torque_enabled for j in adapter.joints)
