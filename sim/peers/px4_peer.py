@@ -164,7 +164,7 @@ class Px4Peer:
         # TIMESYNC: the client's clock = ours + client_offset_ns (from our requests)
         self._ts_sent: dict[int, None] = {}
         self.client_offset_ns: int | None = None
-        self._client_best_rtt: int | None = None
+        self._ts_samples: deque[tuple[int, int]] = deque(maxlen=32)  # (rtt, offset)
         self._unix_minus_boot_ns: int | None = None
 
     # ------------------------------------------------------------------ I/O
@@ -344,11 +344,9 @@ class Px4Peer:
         elif m.ts1 in self._ts_sent:
             del self._ts_sent[m.ts1]
             rtt = now_ns - m.ts1
-            if 0 <= rtt <= 10_000_000 and (self._client_best_rtt is None
-                                          or rtt <= 2 * self._client_best_rtt):
-                self._client_best_rtt = rtt if self._client_best_rtt is None else min(
-                    rtt, self._client_best_rtt)
-                self.client_offset_ns = m.tc1 - (m.ts1 + now_ns) // 2
+            if 0 <= rtt <= 10_000_000:  # the round trip bounds the error by rtt / 2
+                self._ts_samples.append((rtt, m.tc1 - (m.ts1 + now_ns) // 2))
+                self.client_offset_ns = min(self._ts_samples)[1]
 
     def _on_param_request_read(self, m, now_ns: int) -> None:
         if not self._for_me(m):

@@ -396,15 +396,16 @@ def test_stream_parser_finds_every_frame_between_junk_however_it_is_split(order,
 # ------------------------------------------------------------------------------ mocap, params
 def test_mocap_goes_out_as_vision_odometry_in_ned_with_our_stamp():
     async def main():
-        async with connected() as (sim, link, got):
-            await until(lambda: sim.peer.client_offset_ns is not None, what="peer timesync")
+        # a 2 s mocap period: the second pose below is throttled however slow the host is
+        async with connected(link_kw={"mocap_max_hz": 0.5}) as (sim, link, got):
+            await until(lambda: len(sim.peer._ts_samples) >= 5, what="peer timesync")
             q = qmul((math.cos(0.4), 0.0, 0.0, math.sin(0.4)), qexp(0.05, 0.02, 0.0))
             stamp = link.clock.now_ns() - 6_000_000
             pose = MocapPose(header=Header(stamp_ns=stamp, recv_ns=stamp + 6_000_000, seq=1,
                                            source="mocap"),
                              body_id=1, p_w=(1.0, 2.0, 3.0), q_wb=q, valid=True)
             link.send_mocap(pose)
-            link.send_mocap(pose)  # straight after: over the 50 Hz cap
+            link.send_mocap(pose)  # straight after: over the rate cap
             link.send_mocap(MocapPose(header=pose.header, body_id=1, p_w=(0.0, 0.0, 0.0),
                                       q_wb=(1.0, 0.0, 0.0, 0.0), valid=False))
             await until(lambda: len(sim.peer.odometry) >= 1, what="odometry")

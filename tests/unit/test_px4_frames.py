@@ -2,11 +2,12 @@
 
 import math
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from companion.adapters.px4 import frames as F
-from companion.dynamics.frames import qangle, qexp, qmul, qnormalize, qrotate, rotmat
+from companion.dynamics.frames import qangle, qexp, qmul, qrotate, rotmat
 
 S = math.sqrt(0.5)
 M_NED_ENU = ((0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0))
@@ -92,6 +93,7 @@ def test_antipodal_quaternions_give_the_same_answer(q):
     a, b = F.q_ned_frd_from_enu_flu(q), F.q_ned_frd_from_enu_flu(neg)
     assert close(a, b, 1e-12)
     assert a[0] >= 0.0
+    assert next(c for c in a if c != 0.0) > 0.0
     a, b = F.q_enu_flu_frd_frd(q), F.q_enu_flu_frd_frd(neg)
     assert close(a, b, 1e-12)
 
@@ -104,12 +106,14 @@ def test_round_trip_is_the_same_rotation(q):
     assert qangle(back, q) < 1e-7
 
 
-def test_antipodal_near_w_zero_is_still_consistent():
-    # a half turn: w = 0 exactly, the sign choice falls on the converted w
-    q = qnormalize((0.0, 1.0, 1.0, 0.0))
-    a = F.q_ned_frd_from_enu_flu(q)
-    b = F.q_ned_frd_from_enu_flu((-0.0, -q[1], -q[2], -q[3]))
-    assert qangle(a, b) < 1e-12
+@pytest.mark.parametrize("q", [(0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0),
+                               (0.0, S, S, 0.0), (S, 0.0, 0.0, -S)])
+def test_half_turns_have_one_representation(q):
+    # w = 0 in the input or the output: "w >= 0" alone would keep both signs
+    neg = tuple(-c for c in q)
+    for f in (F.q_ned_frd_from_enu_flu, F.q_enu_flu_frd_frd):
+        assert f(q) == f(neg)
+    assert F.q_ned_frd_from_enu_flu((0.0, 0.0, 0.0, 1.0)) == (S, 0.0, 0.0, -S)
 
 
 @given(quats(), vec)
