@@ -131,6 +131,10 @@ def test_connect_requests_the_stream_rates_and_gets_them():
             assert st_.battery_v is not None and 14.0 < st_.battery_v < 17.0
             c = link.counters()
             assert c["bad_crc"] == c["foreign_sysid"] == c["truncated"] == 0
+            # our side of the handshake: heartbeats and TIMESYNC requests reached PX4
+            assert sim.peer.counts.get("HEARTBEAT", 0) >= 1
+            assert sim.peer.counts.get("TIMESYNC", 0) >= 5
+            assert sim.peer.bad_frames == 0
     run(main())
 
 

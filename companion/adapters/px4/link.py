@@ -247,7 +247,8 @@ class _Serial:
         return [(data, None)] if data else []
 
     def write(self, data: bytes) -> str | None:
-        # a frame half written would corrupt the stream: finish the backlog first, keep it small
+        # a frame half written would corrupt the stream: finish the backlog first, keep it small;
+        # the backlog goes out with the next write (the tick writes at 250 Hz), no writer task
         if self.backlog:
             if len(self.backlog) > 4096:
                 return "tx_dropped"
