@@ -267,7 +267,9 @@ def test_link_loss_is_reported_and_the_link_resumes_cleanly():
             sim.peer.link_down = False
             await until(lambda: link.link_ok, timeout_s=5.0, what="link back")
             assert link.counters()["link_restored"] == 1
-            assert got[-1].header.source != "" and link.status.link_ok
+            sts = [m for m in got if isinstance(m, FcuStatus)]
+            i_lost = next(i for i, m in enumerate(sts) if not m.link_ok)
+            assert any(m.link_ok for m in sts[i_lost:])  # "back" was reported as well
             await until(lambda: len(link.stream_results) == 5, what="streams re-requested")
             assert sim.peer.intervals[mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU] == 4000
             await until(lambda: link.sync.offset_ns is not None, what="timesync again")
