@@ -24,6 +24,7 @@ import numpy as np
 
 from companion.dynamics.arm import ArmModel
 from companion.dynamics.arm_params import N_JOINTS, ArmModelConfig
+from companion.dynamics.frames import qfrom_rotmat, qrotate
 from companion.msgs import Header, ServoState
 from sim.noise import Uniforms
 from sim.profile import ArmProfile
@@ -65,6 +66,7 @@ class SimArm:
         self.nominal = nominal
         self.truth_cfg = draw_truth_arm(nominal, prof, rng)
         self.model = ArmModel(self.truth_cfg, gravity)
+        self.g = gravity
         q0 = (0.0,) * N_JOINTS if q0 is None else tuple(q0)
         backlash = math.radians(prof.backlash_deg)
         self.servos = tuple(
@@ -131,6 +133,16 @@ class SimArm:
         R_wb: body -> world (3x3 nested tuple or array). omega_b, domega_b: body rate and its
         derivative, body axes. a_w: acceleration of the body origin in world, without gravity.
         f_tip_5, n_tip_5: wrench on the arm by the environment at the tip, S5 axes (contact)."""
+        R = np.asarray(R_wb, dtype=float)
+        a_app_b = R.T @ (np.asarray(a_w, dtype=float) - (0.0, 0.0, -self.g))
+        return self.step_q(dt, qfrom_rotmat(tuple(map(tuple, R.tolist()))), omega_b, domega_b,
+                           a_app_b.tolist(), f_tip_5, n_tip_5)
+
+    def step_q(self, dt: float, q_wb, omega_b, domega_b, a_app_b, f_tip_5=None, n_tip_5=None,
+               ) -> tuple[Vec3, Vec3]:
+        """`step` for the engine's 1 kHz loop: attitude as a quaternion and the base's apparent
+        acceleration R_wb^T (a_w - g_w) in body axes (the vehicle's specific force), so no
+        rotation matrix is built."""
         half = 0.5 * dt
         goals = self._goals
         while goals and goals[0][0] <= self.t_s + half:
@@ -146,22 +158,12 @@ class SimArm:
             qd[i] = s.qd
             qdd[i] = s.qdd
         self.t_s += dt
-
-        if isinstance(R_wb, np.ndarray):
-            R = R_wb
-            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_wb.tolist()
-        else:
-            R = self._R
-            R[:] = R_wb
-            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_wb
-        # base_wrench copies omega_b, domega_b, a_w into its own buffers: no conversion here
-        f_b, n_b = self.model.base_wrench(q, qd, qdd, R, omega_b, domega_b, a_w,
-                                          f_tip_5, n_tip_5, at_body_origin=True)
+        f_b, n_b = self.model.base_wrench_b(q, qd, qdd, omega_b, domega_b, a_app_b,
+                                            f_tip_5, n_tip_5, at_body_origin=True)
         fx, fy, fz = f_b.tolist()
         nx, ny, nz = n_b.tolist()
         cx, cy, cz = self.com_b
-        self.f_w = (r00 * fx + r01 * fy + r02 * fz, r10 * fx + r11 * fy + r12 * fz,
-                    r20 * fx + r21 * fy + r22 * fz)
+        self.f_w = qrotate(q_wb, (fx, fy, fz))
         # about the CoM: n_c = n_o - c x f
         self.torque_b = (nx - (cy * fz - cz * fy), ny - (cz * fx - cx * fz),
                          nz - (cx * fy - cy * fx))

@@ -31,7 +31,7 @@ from sim.truth import Truth, draw_truth
 from sim.vehicle import Vehicle
 from sim.world import Grasp
 
-ARM_HZ = 500.0
+ARM_HZ = 250.0
 
 
 @dataclass
@@ -113,8 +113,8 @@ class LockstepSim:
         veh, fcu, imu, att, mocap, arm = (self.vehicle, self.fcu, self.imu, self.att, self.mocap,
                                           self.arm)
         bus_ns = arm.latency_ns
-        # the arm (servo loops of 20 ms, its wrench through pinocchio) at 500 Hz is ample and
-        # halves its share of the step
+        # the arm (servo loops of 20 ms, its wrench through pinocchio) at the servo bus rate,
+        # 250 Hz, is ample: a quarter of the cost at the physics rate
         arm_every = max(1, round(prof.physics_hz / ARM_HZ))
         arm_dt = arm_every * dt
         pipe, box, log, link = self.pipeline, self.mailbox, self.log, self.link
@@ -182,8 +182,9 @@ class LockstepSim:
                 fcu.update(t * 1e-9, att.q_est(veh), gyro)
                 next_fcu += fcu_period
             if k % arm_every == 0:
-                veh.ext_force_w, veh.ext_torque_b = arm.step(arm_dt, rotmat(veh.q), veh.w,
-                                                             veh.domega_b, veh.a_w)
+                veh.ext_force_w, veh.ext_torque_b = arm.step_q(arm_dt, veh.q, veh.w,
+                                                               veh.domega_b,
+                                                               veh.specific_force_b)
             veh.step(dt, fcu.u)
         wall = time.perf_counter() - wall0
         occl = [(a * 1e-9, b * 1e-9) for a, b in mocap.occlusions]

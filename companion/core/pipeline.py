@@ -17,7 +17,7 @@ from companion.control.aerial import AerialController
 from companion.control.arm import ArmController
 from companion.control.torque_ff import TorqueFeedForward
 from companion.dynamics.arm import ArmModel
-from companion.dynamics.frames import qexp, qmul, rotmat
+from companion.dynamics.frames import qexp, qmul, qrotate, qrotate_inv
 from companion.estimation.ekf import Ekf
 from companion.estimation.thrust import ThrustModel
 from companion.modes import manager as modes
@@ -148,14 +148,11 @@ class Pipeline:
             q, qd = s.q, s.qd
         else:
             q, qd = jref.q, jref.qd
-        R = rotmat(est.q_wb)
-        f0_b, n0_b = self.arm_model.base_wrench(q, qd, jref.qdd, R, est.omega_b,
-                                                (0.0, 0.0, 0.0), self.aerial.a_cmd_w,
-                                                at_body_origin=True)
-        fx, fy, fz = float(f0_b[0]), float(f0_b[1]), float(f0_b[2])
-        f0_w = (R[0][0] * fx + R[0][1] * fy + R[0][2] * fz,
-                R[1][0] * fx + R[1][1] * fy + R[1][2] * fz,
-                R[2][0] * fx + R[2][1] * fy + R[2][2] * fz)
+        a = self.aerial.a_cmd_w
+        a_app_b = qrotate_inv(est.q_wb, (a[0], a[1], a[2] + self.cfg.vehicle.gravity_mps2))
+        f0_b, n0_b = self.arm_model.base_wrench_b(q, qd, jref.qdd, est.omega_b, (0.0, 0.0, 0.0),
+                                                  a_app_b, at_body_origin=True)
+        f0_w = qrotate(est.q_wb, (float(f0_b[0]), float(f0_b[1]), float(f0_b[2])))
         return f0_w, (float(n0_b[0]), float(n0_b[1]), float(n0_b[2]))
 
     def _start_task(self, task: Task, t_m: float) -> None:

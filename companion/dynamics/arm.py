@@ -206,14 +206,25 @@ class ArmModel:
         (without gravity; a hovering vehicle has a_w = 0). f_tip_5, n_tip_5: wrench on the arm by
         the environment at the tip, S5 axes. `tau_out` (4,) receives the joint torques.
         """
+        np.subtract(a_w, self._g_w, out=self._tmp3)
+        # (a_w - g_w)^T R_wb = R_wb^T (a_w - g_w): the base's apparent acceleration, body axes
+        return self.base_wrench_b(q, qd, qdd, omega_b, domega_b, np.dot(self._tmp3, R_wb),
+                                  f_tip_5, n_tip_5, at_body_origin=at_body_origin,
+                                  tau_out=tau_out)
+
+    def base_wrench_b(self, q, qd, qdd, omega_b, domega_b, a_app_b, f_tip_5=None, n_tip_5=None,
+                      *, at_body_origin: bool = False, tau_out: np.ndarray | None = None,
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """`base_wrench` with the base's apparent acceleration given in body axes,
+        a_app_b = R_wb^T (a_w - g_w) (what an accelerometer at the body origin reads), for
+        callers that already have it without a rotation matrix."""
         qb, v, a = self._q, self._v, self._a
         qb[_ARM_Q0:] = q
         v[3:6] = omega_b
         v[_ARM_V0:] = qd
         a[3:6] = domega_b
         a[_ARM_V0:] = qdd
-        np.subtract(a_w, self._g_w, out=self._tmp3)
-        np.dot(self._tmp3, R_wb, out=self._a_lin)  # (a_w - g_w)^T R_wb = R_wb^T (a_w - g_w)
+        self._a_lin[:] = a_app_b
         if f_tip_5 is None and n_tip_5 is None:
             tau = pin.rnea(self.model, self._rdata, qb, v, a)
         else:
