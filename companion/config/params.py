@@ -158,7 +158,8 @@ class LogConfig:
 @config
 class CompanionConfig:
     tick_hz: float = param(250.0, "Hz", 50.0, 1000.0, "control tick rate")
-    takeoff_ground_z_m: float = param(0.0, "m", -100.0, 100.0, "ground height at start")
+    require_offboard: bool = param(False, "", desc="fly the mission only while PX4 reports "
+                                   "offboard and armed (live and HIL: true)")
     vehicle: VehicleModel = section(VehicleModel, "nominal vehicle model")
     arm: ArmModelConfig = section(ArmModelConfig, "arm model (D-H, inertial parameters)")
     arm_control: ArmControlConfig = section(ArmControlConfig, "arm motion and safe poses")

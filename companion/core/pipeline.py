@@ -17,7 +17,7 @@ from companion.control.aerial import AerialController
 from companion.control.arm import ArmController
 from companion.control.torque_ff import TorqueFeedForward
 from companion.dynamics.arm import ArmModel
-from companion.dynamics.frames import qexp, qmul, qrotate, qrotate_inv
+from companion.dynamics.frames import qexp, qmul, qrotate, qrotate_inv, yaw_of
 from companion.estimation.ekf import Ekf
 from companion.estimation.thrust import ThrustModel
 from companion.modes import manager as modes
@@ -52,7 +52,7 @@ class Pipeline:
         self.aerial = AerialController(cfg.aerial, cfg.vehicle)
         self.torque_ff = TorqueFeedForward(cfg.px4, cfg.vehicle.rotor_max_thrust_n)
         self.task_index = -1
-        self.modes = modes.ModeManager()
+        self.modes = modes.ModeManager(cfg.require_offboard)
         self.trajectory: Trajectory | None = None
         self.mission_t0_ns: int | None = None
         self.tick = 0
@@ -63,6 +63,7 @@ class Pipeline:
         self.last_fcu: FcuStatus | None = None
         self.ignored = 0  # messages of a kind or body the core does not use
         self.ref_yaw = 0.0
+        self._hold: RefSample | None = None
         self._thrust_imu_ns: int | None = None
 
     # ------------------------------------------------------------------------------ the tick
@@ -79,7 +80,7 @@ class Pipeline:
         hdr = Header(stamp_ns=t_ns, recv_ns=t_ns, seq=self.tick, source="core")
         record = TickRecord(header=hdr, tick=self.tick, consumed=consumed)
         est = self.ekf.estimate(t_ns, hdr)
-        event = self.modes.update(t_ns, est is not None and est.healthy)
+        event = self.modes.update(t_ns, est is not None and est.healthy, self.last_fcu)
         events: tuple[ModeEvent, ...] = (event,) if event else ()
         mode = self.modes.mode
         t_m = 0.0 if self.mission_t0_ns is None else (t_ns - self.mission_t0_ns) * 1e-9
@@ -89,11 +90,20 @@ class Pipeline:
 
         if mode == modes.AERIAL:
             self._learn_thrust(imu, est.bias_accel_b[2])
-        if self.trajectory is None:  # the mission starts where the estimator finds us
-            self.trajectory = Trajectory(self.cfg.mission, self.cfg.reference, est.p_w)
-            self.mission_t0_ns = t_ns
-            t_m = 0.0
-        if mode == modes.FAILSAFE:
+            if self.trajectory is None:  # the mission starts where the estimator finds us
+                self.trajectory = Trajectory(self.cfg.mission, self.cfg.reference, est.p_w)
+                self.mission_t0_ns = t_ns
+                t_m = 0.0
+        if mode == modes.READY:
+            # hold where the estimator first found us, with no integrator winding up while PX4
+            # is not yet (or no longer) flying our setpoints
+            if self._hold is None or event is not None:
+                self._hold = RefSample(est.p_w, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                       self.ref_yaw if self.trajectory else yaw_of(est.q_wb), -1)
+            ref = self._hold
+            self.aerial.reset()
+            self.torque_ff.reset()
+        elif mode == modes.FAILSAFE:
             ref = RefSample(est.p_w, (0.0, 0.0, -FAILSAFE_DESCENT_MPS), (0.0, 0.0, 0.0),
                             self.ref_yaw, -1)
             if event:

@@ -28,7 +28,7 @@ def test_nominal_hover_one_seed():
     m = run_sim("nominal-hover", seed=3).metrics
     _check(m, HOVER_BOUNDS)
     assert m["occlusions"] == 1  # the profile's occlusion happened inside the scored window
-    assert m["mode_switches"] == 1 and not m["fcu_offboard_failsafe"]
+    assert m["mode_switches"] == 2 and not m["fcu_offboard_failsafe"]  # ready, aerial
 
 
 def test_waypoint_box_one_seed():

@@ -1,0 +1,37 @@
+"""The mode table, stepped in time."""
+
+from companion.modes import manager as modes
+from companion.msgs import FcuStatus, Header
+
+S = 1_000_000_000
+
+
+def _fcu(offboard=True, armed=True, link_ok=True):
+    return FcuStatus(header=Header(stamp_ns=0, recv_ns=0, seq=0, source="px4"), armed=armed,
+                     offboard=offboard, link_ok=link_ok)
+
+
+def test_lockstep_sequence_and_failsafe_recovery():
+    m = modes.ModeManager()
+    assert m.update(0, False) is None and m.mode == modes.WAIT
+    assert m.update(1, True).mode == modes.READY
+    assert m.update(2, True).mode == modes.AERIAL  # no PX4 status needed in lockstep
+    ev = m.update(3 * S, False)
+    assert ev.mode == modes.FAILSAFE and "unhealthy" in ev.reason
+    assert m.update(4 * S, True) is None  # healthy, but not long enough yet
+    assert m.update(4 * S + S // 2, True) is None
+    assert m.update(5 * S, True).mode == modes.AERIAL
+
+
+def test_live_waits_for_offboard_and_falls_back_to_ready():
+    m = modes.ModeManager(require_offboard=True)
+    m.update(0, True)
+    assert m.mode == modes.READY
+    assert m.update(1, True, None) is None
+    assert m.update(2, True, _fcu(offboard=False)) is None
+    assert m.update(3, True, _fcu(armed=False)) is None
+    assert m.update(4, True, _fcu()).mode == modes.AERIAL
+    ev = m.update(5, True, _fcu(link_ok=False))
+    assert ev.mode == modes.READY and "link" in ev.reason
+    assert m.update(6, True, _fcu()).mode == modes.AERIAL
+    assert m.update(7, False, _fcu()).mode == modes.FAILSAFE
