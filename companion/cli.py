@@ -2,6 +2,8 @@
 
     companion sim [--scenario NAME] [--seed N] [--set KEY=VALUE ...] [--log FILE] [--plot FILE]
                   [--json]
+    companion run --config FILE [--scenario NAME] [--set KEY=VALUE ...] [--log FILE]
+                                       the live service (the systemd unit runs this)
     companion check-config FILE        validate a companion config file (field, value, reason)
     companion params                   every parameter with its unit, bounds and meaning
     companion scenarios                the scenarios the simulator knows
@@ -34,6 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--no-log", action="store_true", help="do not write a log")
     s.add_argument("--plot", type=Path, help="PNG plot (default out/NAME-seedN.png)")
     s.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+
+    r = sub.add_parser("run", help="the live service: PX4, mocap and servo bus")
+    r.add_argument("--config", type=Path, required=True)
+    r.add_argument("--scenario", help="fly this scenario's mission (HIL dry run with sim serve)")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    r.add_argument("--log", type=Path, help="MCAP log (default: live.log_dir/flight-TIME.mcap)")
 
     c = sub.add_parser("check-config", help="validate a companion config file")
     c.add_argument("file", type=Path)
@@ -74,6 +82,25 @@ def _sim(args) -> int:
     return 0
 
 
+def _run(args) -> int:
+    from companion.config.params import CompanionConfig
+    from companion.config.schema import apply_override, load, read_yaml
+    from companion.service.runtime import run_service
+
+    data = read_yaml(args.config)
+    if args.scenario:
+        from sim.scenario import merge, scenario_path
+
+        data = merge(data, read_yaml(scenario_path(args.scenario)).get("companion") or {})
+    for ov in args.overrides:
+        apply_override(data, ov)
+    try:
+        cfg = load(CompanionConfig, data)
+    except ConfigError as e:
+        raise ConfigError(e.problems, str(args.config)) from None
+    return run_service(cfg, args.log)
+
+
 def _check_config(args) -> int:
     from companion.config.params import CompanionConfig
     from companion.config.schema import load_file
@@ -111,7 +138,7 @@ def _finite(obj):
     return obj
 
 
-_COMMANDS = {"sim": _sim, "check-config": _check_config, "params": _params,
+_COMMANDS = {"sim": _sim, "run": _run, "check-config": _check_config, "params": _params,
              "scenarios": _scenarios}
 
 if __name__ == "__main__":

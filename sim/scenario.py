@@ -78,9 +78,9 @@ def load_scenario(name: str, overrides: list[str] = (),
     """`overrides` are KEY=VALUE for the companion config; `sim.KEY=VALUE` changes the profile."""
     path = scenario_path(name)
     raw = read_yaml(path)
-    comp = _merge(read_yaml(companion_file), raw.pop("companion", None) or {})
+    comp = merge(read_yaml(companion_file), raw.pop("companion", None) or {})
     sim_extra = raw.pop("sim", None) or {}
-    prof_raw = _merge(read_yaml(PROFILE_PATH), sim_extra)
+    prof_raw = merge(read_yaml(PROFILE_PATH), sim_extra)
     modified = False
     for ov in overrides:
         if ov.startswith("sim."):
@@ -103,11 +103,12 @@ def load_scenario(name: str, overrides: list[str] = (),
     return Scenario(header, companion, profile, comp, modified)
 
 
-def _merge(base: dict, extra: dict[str, Any]) -> dict:
+def merge(base: dict, extra: dict[str, Any]) -> dict:
+    """`extra` over `base`, mappings merged key by key (for config files and scenarios)."""
     out = copy.deepcopy(base)
     for k, v in extra.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _merge(out[k], v)
+            out[k] = merge(out[k], v)
         else:
             out[k] = copy.deepcopy(v)
     return out

@@ -10,6 +10,7 @@ from companion.config.schema import config, items, param, section
 from companion.control.arm import ArmControlConfig
 from companion.control.torque_ff import Px4LoopModel
 from companion.dynamics.arm_params import ArmModelConfig
+from companion.service.config import LiveConfig
 
 Vec3 = tuple[float, float, float]
 
@@ -170,6 +171,7 @@ class CompanionConfig:
     reference: ReferenceConfig = section(ReferenceConfig, "trajectory limits")
     mission: tuple[Task, ...] = items(Task, desc="the tasks to fly, in order")
     log: LogConfig = section(LogConfig, "MCAP log")
+    live: LiveConfig = section(LiveConfig, "the live service's links and lifecycle")
 
     @property
     def tick_period_ns(self) -> int:

@@ -32,6 +32,7 @@ from companion.msgs import (
     JointGoals,
     MocapPose,
     ModeEvent,
+    ModeRequest,
     Outputs,
     ServoState,
     TickRecord,
@@ -80,11 +81,13 @@ class Pipeline:
         hdr = Header(stamp_ns=t_ns, recv_ns=t_ns, seq=self.tick, source="core")
         record = TickRecord(header=hdr, tick=self.tick, consumed=consumed)
         est = self.ekf.estimate(t_ns, hdr)
+        requested = [self.modes.request(t_ns, m.request, m.reason) for m in inputs
+                     if isinstance(m, ModeRequest)]
         event = self.modes.update(t_ns, est is not None and est.healthy, self.last_fcu)
-        events: tuple[ModeEvent, ...] = (event,) if event else ()
+        events: tuple[ModeEvent, ...] = tuple(e for e in (*requested, event) if e is not None)
         mode = self.modes.mode
         t_m = 0.0 if self.mission_t0_ns is None else (t_ns - self.mission_t0_ns) * 1e-9
-        if est is None or mode == modes.WAIT:
+        if est is None or mode in (modes.WAIT, modes.LANDING):
             return Outputs(setpoint=None, joint_goals=self._joint_goals(hdr, t_m), estimate=est,
                            debug=None, record=record, events=events)
 
@@ -215,5 +218,7 @@ class Pipeline:
             self.last_servo = msg
         elif isinstance(msg, FcuStatus):
             self.last_fcu = msg
+        elif isinstance(msg, ModeRequest):
+            pass  # handled with the mode manager, after the estimator
         else:
             self.ignored += 1

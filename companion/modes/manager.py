@@ -7,6 +7,7 @@ terrestrial, detach) plug into the same table.
     WAIT_ESTIMATOR --healthy--> READY --offboard and armed (or not required)--> AERIAL
     AERIAL --estimator unhealthy--> FAILSAFE --healthy for 1 s--> AERIAL
     AERIAL --PX4 left offboard--> READY (the pilot or PX4 took over: hold, stream, wait)
+    any --"land" requested--> LANDING (final: PX4 flies the descent)
 
 READY streams hold-position setpoints, which PX4 needs before it accepts offboard; the mission
 clock starts when AERIAL is first entered.
@@ -20,6 +21,7 @@ WAIT = "wait_estimator"  # no setpoints until the estimator has converged
 READY = "ready"  # estimator healthy: hold-position setpoints streamed, waiting for offboard
 AERIAL = "aerial"
 FAILSAFE = "failsafe_descend"  # estimator lost: level attitude, descend on the thrust model
+LANDING = "landing"  # PX4 lands on request; the companion sends no setpoints
 HOLD_AFTER_FAILSAFE_S = 1.0  # estimator must stay healthy this long to leave the failsafe
 
 
@@ -33,6 +35,11 @@ class ModeManager:
         self._healthy_since: int | None = None
         self._seq = 0
 
+    def request(self, t_ns: int, request: str, reason: str = "") -> ModeEvent | None:
+        if request == "land" and self.mode != LANDING:
+            return self._go(t_ns, LANDING, reason or "landing requested")
+        return None
+
     def update(self, t_ns: int, estimator_healthy: bool,
                fcu: FcuStatus | None = None) -> ModeEvent | None:
         if estimator_healthy:
@@ -43,6 +50,8 @@ class ModeManager:
         in_control = not self.require_offboard or (
             fcu is not None and fcu.link_ok and fcu.offboard and fcu.armed)
         m = self.mode
+        if m == LANDING:
+            return None
         if m == WAIT and estimator_healthy:
             return self._go(t_ns, READY, "estimator healthy")
         if m == READY and estimator_healthy and in_control:

@@ -79,6 +79,16 @@ class FcuStatus:
     battery_v: float | None = None
 
 
+@_msg
+class ModeRequest:
+    """An operator's or the service's request to the mode manager (e.g. "land": PX4 takes over
+    the descent and the companion stops flying the mission)."""
+
+    header: Header
+    request: str  # "land"
+    reason: str = ""
+
+
 # ---------------------------------------------------------------- outputs (core -> sinks)
 @_msg
 class AttitudeSetpoint:
@@ -160,7 +170,7 @@ class Outputs:
     events: tuple[ModeEvent, ...] = field(default=())
 
 
-InputMsg = ImuSample | AttitudeSample | MocapPose | ServoState | FcuStatus
+InputMsg = ImuSample | AttitudeSample | MocapPose | ServoState | FcuStatus | ModeRequest
 
 #: topic of every message type in the log
 TOPIC = {
@@ -169,6 +179,7 @@ TOPIC = {
     MocapPose: "/in/mocap",
     ServoState: "/in/servo",
     FcuStatus: "/in/fcu_status",
+    ModeRequest: "/in/mode_request",
     AttitudeSetpoint: "/out/setpoint",
     JointGoals: "/out/joint_goals",
     StateEstimate: "/out/estimate",

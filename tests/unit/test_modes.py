@@ -35,3 +35,15 @@ def test_live_waits_for_offboard_and_falls_back_to_ready():
     assert ev.mode == modes.READY and "link" in ev.reason
     assert m.update(6, True, _fcu()).mode == modes.AERIAL
     assert m.update(7, False, _fcu()).mode == modes.FAILSAFE
+
+
+def test_land_request_is_final():
+    m = modes.ModeManager()
+    m.update(0, True)
+    m.update(1, True)
+    assert m.mode == modes.AERIAL
+    ev = m.request(2, "land", "mission done")
+    assert ev.mode == modes.LANDING and ev.reason == "mission done"
+    assert m.request(3, "land") is None
+    assert m.update(4, False) is None and m.update(5, True) is None
+    assert m.mode == modes.LANDING

@@ -1,0 +1,43 @@
+"""Parameters of the live service: where PX4, the mocap and the servo bus are, and the flight's
+lifecycle. Part of the companion's config (`live:`); the lockstep simulator ignores it."""
+
+from __future__ import annotations
+
+from companion.adapters.servo_config import ServoBusConfig
+from companion.config.schema import config, param, section
+
+
+@config
+class Px4Config:
+    url: str = param("udpin:0.0.0.0:14540", "",
+                     desc="MAVLink link: udpin:HOST:PORT, udpout:HOST:PORT or /dev/ttyX:BAUD")
+    connect_timeout_s: float = param(10.0, "s", 0.5, 600.0, "wait this long for PX4's heartbeat")
+    prestream_s: float = param(1.0, "s", 0.5, 10.0,
+                               "stream setpoints this long before asking for offboard")
+    forward_mocap: bool = param(True, "", desc="forward mocap poses to EKF2 (ODOMETRY, VISION)")
+    preflight: bool = param(True, "", desc="read PX4's parameters that matter and report them")
+
+
+@config
+class MocapConfig:
+    server: str = param("127.0.0.1", "", desc="Motive host (NatNet server)")
+    local: str = param("0.0.0.0", "", desc="local address to bind")
+    command_port: int = param(1510, "", 1, 65535, "NatNet command port")
+    data_port: int = param(1511, "", 1, 65535, "NatNet data port")
+    multicast: bool = param(False, "", desc="multicast (239.255.42.99) instead of unicast")
+    up_axis: str = param("y", "", choices=("y", "z"), desc="Motive's streaming up axis")
+
+
+@config
+class LiveConfig:
+    px4: Px4Config = section(Px4Config, "PX4 link")
+    mocap: MocapConfig = section(MocapConfig, "OptiTrack NatNet")
+    use_servo_bus: bool = param(True, "", desc="drive the arm's servo bus (false: no arm I/O)")
+    servo: ServoBusConfig = section(ServoBusConfig, "the arm's servo bus")
+    estimator_timeout_s: float = param(20.0, "s", 1.0, 600.0,
+                                       "give up if the estimator is not healthy by then")
+    land_wait_s: float = param(3.0, "s", 0.0, 120.0,
+                               "after the mission: PX4 lands this long before the disarm")
+    log_dir: str = param("logs", "", desc="where the MCAP logs go")
+    shutdown_grace_s: float = param(10.0, "s", 0.5, 120.0,
+                                    "first SIGTERM: land and flush within this; a second forces")

@@ -1,0 +1,211 @@
+"""The live service: the pure core driven by the live adapters, in real time.
+
+    startup (config, PX4 link and parameters, mocap stream, servo bus)
+      -> stream hold setpoints -> arm -> offboard -> fly the mission -> land -> disarm -> exit
+
+asyncio lives here and in the adapters only. One reader task per source puts messages in the
+mailbox (and the log); one tick task with drift-free deadlines (next += period; an overrun is
+counted and the schedule restarts from now, never caught up in a burst) drains the mailbox,
+steps the `Pipeline` and hands its outputs to the sinks; the flight task walks the lifecycle.
+The first SIGTERM/SIGINT ends the flight safely (arm to its failsafe pose through the pipeline,
+PX4 told to land, the log flushed) within `shutdown_grace_s`; a second one forces the exit.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import gc
+import json
+import logging
+import signal
+import time
+from pathlib import Path
+
+from companion.adapters.mocap.natnet import NatNetSource
+from companion.adapters.px4 import Px4Link
+from companion.adapters.px4.preflight import preflight
+from companion.config.params import CompanionConfig
+from companion.config.schema import to_dict
+from companion.core.clock import Clock, MonotonicClock
+from companion.core.mailbox import Mailbox
+from companion.core.pipeline import Pipeline
+from companion.logging.writer import McapLog
+from companion.modes import manager as modes
+from companion.msgs import Header, InputMsg, MocapPose, ModeRequest, Outputs
+
+log = logging.getLogger("companion.service")
+
+
+class FlightAborted(RuntimeError):
+    pass
+
+
+class Service:
+    def __init__(self, cfg: CompanionConfig, *, clock: Clock | None = None,
+                 log_path: str | Path | None = None, meta: dict | None = None):
+        self.cfg = cfg
+        self.clock = clock or MonotonicClock()
+        self.mailbox = Mailbox()
+        self.pipeline = Pipeline(cfg)
+        live = cfg.live
+        self.px4 = Px4Link(live.px4.url, clock=self.clock, prestream_s=live.px4.prestream_s)
+        self.mocap = NatNetSource(server=live.mocap.server, local=live.mocap.local,
+                                  command_port=live.mocap.command_port,
+                                  data_port=live.mocap.data_port,
+                                  multicast=live.mocap.multicast, up_axis=live.mocap.up_axis,
+                                  bodies=[cfg.ekf.mocap_body_id], clock=self.clock)
+        self.servo = None
+        if live.use_servo_bus:
+            from companion.adapters.servo import ServoBusAdapter
+
+            self.servo = ServoBusAdapter(live.servo, cfg.arm, self.clock)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.log_path = Path(log_path or Path(live.log_dir) / f"flight-{stamp}.mcap")
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        meta = dict(meta or {})
+        meta.setdefault("config", json.dumps(to_dict(cfg), sort_keys=True))
+        self.log = McapLog(self.log_path, meta, cfg.log, backend="process")
+        self.stop = asyncio.Event()
+        self.ticks = 0
+        self.overruns = 0
+        self.last_out: Outputs | None = None
+        # timing of the live loop, for `benchmarks/live_io.py` and the shutdown summary
+        self.setpoint_sent_ns: collections.deque[int] = collections.deque(maxlen=200_000)
+        self.mocap_to_setpoint_ns: collections.deque[int] = collections.deque(maxlen=200_000)
+        self.result: str | None = None
+
+    # ------------------------------------------------------------------------------ edges
+    def _put(self, msg: InputMsg) -> None:
+        self.mailbox.put(msg)
+        self.log.write(msg, msg.header.recv_ns)
+        if isinstance(msg, MocapPose) and msg.valid and self.cfg.live.px4.forward_mocap:
+            self.px4.send_mocap(msg)
+
+    def _sink(self, out: Outputs, t_ns: int) -> None:
+        if out.setpoint is not None:
+            self.px4.send_setpoint(out.setpoint)
+        if out.joint_goals is not None and self.servo is not None:
+            self.servo.send_goals(out.joint_goals)
+        self.log.write(out, t_ns)
+        for ev in out.events:
+            log.info("mode %s -> %s: %s", ev.previous, ev.mode, ev.reason)
+
+    async def _tick_loop(self) -> None:
+        period = self.cfg.tick_period_ns
+        now = self.clock.now_ns
+        nxt = now()
+        while True:
+            t = now()
+            if t < nxt:
+                await asyncio.sleep((nxt - t) * 1e-9)
+                t = now()
+            inputs = self.mailbox.drain(t)
+            out = self.pipeline.step(t, inputs)
+            self.last_out = out
+            self._sink(out, t)
+            sent = now()
+            if out.setpoint is not None:
+                self.setpoint_sent_ns.append(sent)
+                # how long the freshest pose waited: arrival on the socket to setpoint on the wire
+                poses = [m for m in inputs if isinstance(m, MocapPose)]
+                if poses:
+                    self.mocap_to_setpoint_ns.append(sent - poses[-1].header.recv_ns)
+            self.ticks += 1
+            nxt += period
+            if now() > nxt + period:  # a whole period late: count it, do not burst
+                self.overruns += 1
+                nxt = now() + period
+
+    # ------------------------------------------------------------------------------ lifecycle
+    async def _until(self, cond, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not cond():
+            if self.stop.is_set():
+                raise FlightAborted(f"stopped while waiting for {what}")
+            if time.monotonic() > deadline:
+                raise FlightAborted(f"timed out after {timeout_s:.0f} s waiting for {what}")
+            await asyncio.sleep(0.02)
+
+    async def _fly(self) -> None:
+        live = self.cfg.live
+        await self.px4.wait_connected(live.px4.connect_timeout_s)
+        log.info("PX4 connected")
+        if live.px4.preflight:
+            for f in await preflight(self.px4, self.cfg.px4):
+                (log.warning if f.level == "warning" else log.info)("preflight %s = %s: %s",
+                                                                   f.param, f.value, f.message)
+        await self._until(lambda: self.pipeline.modes.mode == modes.READY,
+                          live.estimator_timeout_s, "a healthy estimate (mocap)")
+        log.info("estimator healthy; streaming setpoints")
+        await asyncio.sleep(live.px4.prestream_s)
+        await self.px4.arm()
+        await self.px4.start_offboard()
+        log.info("offboard: flying the mission")
+        await self._until(lambda: self.pipeline.mission_done, 24 * 3600.0, "the mission")
+        log.info("mission done")
+
+    async def _land(self) -> None:
+        t = self.clock.now_ns()
+        self._put(ModeRequest(header=Header(stamp_ns=t, recv_ns=t, seq=1, source="service"),
+                              request="land", reason=self.result or "end of flight"))
+        with contextlib.suppress(Exception):
+            await self.px4.land()
+            await asyncio.sleep(self.cfg.live.land_wait_s)
+            await self.px4.disarm()
+
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        hits = 0
+
+        def on_signal() -> None:
+            nonlocal hits
+            hits += 1
+            self.stop.set()
+            if hits > 1:  # the second signal forces
+                log.error("second signal: exiting now")
+                raise SystemExit(130)
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, on_signal)
+        gc.freeze()  # setup is done: keep the collector off what will live forever
+        readers = [asyncio.create_task(self.px4.run(self._put), name="px4"),
+                   asyncio.create_task(self.mocap.run(self._put), name="mocap")]
+        if self.servo is not None:
+            readers.append(asyncio.create_task(self.servo.run(self._put), name="servo"))
+        ticker = asyncio.create_task(self._tick_loop(), name="tick")
+        code = 0
+        try:
+            flight = asyncio.create_task(self._fly(), name="flight")
+            stopper = asyncio.create_task(self.stop.wait())
+            done, _ = await asyncio.wait({flight, stopper, ticker},
+                                         return_when=asyncio.FIRST_COMPLETED)
+            if flight in done and flight.exception() is None:
+                self.result = "mission complete"
+            else:
+                flight.cancel()
+                exc = flight.exception() if flight.done() and not flight.cancelled() else None
+                self.result = f"aborted: {exc}" if exc else "stopped by signal"
+                code = 0 if exc is None else 1
+                log.warning("flight %s", self.result)
+            stopper.cancel()
+            await asyncio.wait_for(self._land(), self.cfg.live.shutdown_grace_s)
+        except TimeoutError:
+            log.error("shutdown grace period of %.0f s exceeded", self.cfg.live.shutdown_grace_s)
+            code = code or 1
+        finally:
+            ticker.cancel()
+            for t in readers:
+                t.cancel()
+            await asyncio.gather(ticker, *readers, return_exceptions=True)
+            self.log.close()
+            log.info("log %s; %d ticks, %d overruns; %s", self.log_path, self.ticks,
+                     self.overruns, self.result)
+        return code
+
+
+def run_service(cfg: CompanionConfig, log_path: str | Path | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s "
+                        "%(message)s")
+    return asyncio.run(Service(cfg, log_path=log_path).run())

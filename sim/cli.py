@@ -1,0 +1,53 @@
+"""`sim` command line: the simulator's peers for the HIL dry run.
+
+    sim serve [--scenario NAME] [--seed N] [--px4-url URL] [--servo-link PATH] [--duration S]
+              [--truth FILE.npz]
+
+Runs the scenario's plant in real time behind a PX4-like MAVLink endpoint, a NatNet server and
+the servo bus on a pseudo-terminal; `companion run --config configs/hil.yaml --scenario NAME`
+flies it. The lockstep simulator is `companion sim`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import companion  # noqa: F401  (single-threaded BLAS before numpy loads)
+from companion.config.schema import ConfigError
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="sim", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("serve", help="real-time simulator behind the robot's wire protocols")
+    s.add_argument("--scenario", default="waypoint-box")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="companion (nominal) or sim.* profile parameter, as companion sim")
+    s.add_argument("--px4-url", default="udpout:127.0.0.1:14540",
+                   help="where the PX4 endpoint sends (the companion's udpin)")
+    s.add_argument("--natnet-command-port", type=int, default=1510)
+    s.add_argument("--natnet-data-port", type=int, default=1511)
+    s.add_argument("--servo-link", default="/tmp/chat-pm-hil-servo",
+                   help="symlink to the servo bus pseudo-terminal")
+    s.add_argument("--duration", type=float, default=None, help="s; default: until a signal")
+    s.add_argument("--truth", help="write the truth trace here (npz) at exit, for the metrics")
+    a = ap.parse_args(argv)
+    from sim.hil import serve
+    from sim.scenario import load_scenario
+
+    try:
+        sc = load_scenario(a.scenario, a.overrides)
+    except ConfigError as e:
+        print(f"sim: configuration refused: {e}", file=sys.stderr)
+        return 2
+    sim = serve(sc, a.seed, px4_url=a.px4_url, servo_link=a.servo_link, duration_s=a.duration,
+                truth_path=a.truth, natnet_command_port=a.natnet_command_port,
+                natnet_data_port=a.natnet_data_port)
+    print(f"sim serve: {sim.steps} steps, {sim.skipped_steps} skipped", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

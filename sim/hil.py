@@ -1,0 +1,189 @@
+"""The HIL dry run's simulator: the plant in real time behind the robot's real wire protocols.
+
+`sim serve --scenario NAME` runs what `LockstepSim` runs (vehicle, PX4 inner loops, sensors, the
+arm and its servos, the realism profile, truth drawn per seed), but against the monotonic clock,
+and talks to the companion only through the protocols the robot uses:
+- a PX4-like MAVLink endpoint on UDP (`sim/peers/px4_peer.py`): telemetry out, setpoints and
+  commands in, offboard-loss failsafe;
+- an OptiTrack NatNet server on UDP (`sim/peers/natnet_server.py`) with the mocap model's rate,
+  latency, loss and occlusions, in Motive's y-up axes;
+- the arm's servo bus on a pseudo-terminal (`sim/peers/servo_peer.py`), byte for byte.
+The companion's live service (`companion run --config configs/hil.yaml`) connects to these as to
+the robot. Simulation time is monotonic time since start, so the truth it records (`--truth`)
+lines up with the companion's log stamps for the metrics.
+
+One asyncio loop: the physics runs in steps due by the clock (catching up at most
+`MAX_CATCHUP_S` after a host stall, the rest skipped and counted), the NatNet command port on the
+same loop, the servo emulator in its own thread.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+
+from servo_driver.servos import Joint
+from sim.arm import SimArm
+from sim.fcu import Fcu
+from sim.noise import Normals, Uniforms
+from sim.peers.natnet_server import MocapStreamer, NatNetServer
+from sim.peers.px4_peer import Px4Peer
+from sim.peers.servo_peer import ServoPeer
+from sim.scenario import Scenario
+from sim.sensors import Imu, Link, Mocap, Px4Attitude
+from sim.truth import draw_truth
+from sim.vehicle import Vehicle
+
+MAX_CATCHUP_S = 0.05
+ARM_EVERY = 4  # physics steps per arm step: the servo bus rate, as in the lockstep engine
+TRUTH_EVERY = 4  # physics steps per recorded truth sample
+
+
+class HilSim:
+    def __init__(self, sc: Scenario, seed: int, *, px4_url: str, natnet_host: str = "127.0.0.1",
+                 natnet_command_port: int = 1510, natnet_data_port: int = 1511,
+                 servo_joints: tuple[Joint, ...] | None = None, servo_gripper: Joint | None = None,
+                 servo_link: str | None = None):
+        prof, comp = sc.profile, sc.companion
+        self.sc = sc
+        ss = np.random.SeedSequence(seed)
+        r_truth, r_veh, r_imu, r_att, r_mocap, r_link, r_fcu, r_arm = (
+            np.random.default_rng(s) for s in ss.spawn(8))
+        self.truth = draw_truth(prof, r_truth)
+        g = prof.vehicle.gravity_mps2
+        self.arm = SimArm(comp.arm, prof.arm, r_arm, g, q0=comp.arm_control.start_q_rad,
+                          vehicle_com_b=self.truth.com_b)
+        self.arm.attach_payload(comp.arm.payload_kg)
+        st = sc.header.start
+        self.vehicle = Vehicle(self.truth, prof.vehicle, Normals(r_veh), st.p_w,
+                               math.radians(st.yaw_deg), carried_kg=self.arm.mass_kg)
+        hover = (self.truth.mass_kg + self.arm.mass_kg) * g / (4 * self.truth.rotor_max_thrust_n)
+        self.fcu = Fcu(prof.fcu, hover)
+        link = Link(prof.link, Uniforms(r_link))
+        self.imu = Imu(prof.imu, self.truth, Normals(r_imu), link)
+        self.att = Px4Attitude(prof.attitude, Normals(r_att), link)
+        self._fcu_noise = Normals(r_fcu)
+        self.px4 = Px4Peer(px4_url, self.fcu, self.imu, self.att, prof, hover)
+        body = comp.ekf.mocap_body_id
+        self.natnet = NatNetServer({body: "chat-pm"}, host=natnet_host,
+                                   command_port=natnet_command_port, data_port=natnet_data_port)
+        # far more than any run lasts: the mocap model places its per-minute occlusions over it
+        self.mocap = Mocap(prof.mocap, Normals(r_mocap), Uniforms(r_mocap), 24 * 3600.0, body)
+        self.streamer = MocapStreamer(self.natnet, self.mocap)
+        self.servo = (ServoPeer(self.arm, servo_joints, servo_gripper,
+                                gripper_open_rad=comp.arm_control.gripper_open,
+                                gripper_closed_rad=comp.arm_control.gripper_closed,
+                                seed=seed, link_path=servo_link)
+                      if servo_joints is not None else None)
+        self.dt_ns = round(1e9 / prof.physics_hz)
+        self.fcu_period_ns = 1e9 / prof.fcu.loop_hz
+        self.t0_ns: int | None = None
+        self.steps = 0
+        self.skipped_steps = 0
+        self.truth_t: list[int] = []  # monotonic ns
+        self.truth_p: list[tuple] = []
+        self.truth_q: list[tuple] = []
+
+    # ------------------------------------------------------------------ one physics step
+    def _step(self, k: int) -> None:
+        t = k * self.dt_ns
+        veh, fcu, px4 = self.vehicle, self.fcu, self.px4
+        px4.emit(t, veh)
+        self.streamer.step(t, veh)
+        # before arming the vehicle stands still (the plant has no ground)
+        if px4.armed and t >= self._next_fcu:
+            w, n, s = veh.w, self._fcu_noise, self.imu.g_sigma
+            fcu.update(t * 1e-9, self.att.q_est(veh),
+                       (w[0] + s * n(), w[1] + s * n(), w[2] + s * n()))
+            self._next_fcu += self.fcu_period_ns
+        if k % ARM_EVERY == 0:
+            f, n_b = self.arm.step_q(ARM_EVERY * self.dt_ns * 1e-9, veh.q, veh.w, veh.domega_b,
+                                     veh.specific_force_b)
+            if px4.armed:
+                veh.ext_force_w, veh.ext_torque_b = f, n_b
+            if self.servo is not None:
+                self.servo.sync()
+        if px4.armed:
+            veh.step(self.dt_ns * 1e-9, fcu.u)
+        if k % TRUTH_EVERY == 0:
+            self.truth_t.append(self.t0_ns + t)
+            self.truth_p.append(veh.body_origin_w())
+            self.truth_q.append(veh.q)
+
+    async def run(self, duration_s: float | None = None, stop: asyncio.Event | None = None,
+                  ready=None) -> None:
+        stop = stop or asyncio.Event()
+        await self.natnet.start()
+        if self.servo is not None:
+            self.servo.start()
+        mono = time.monotonic_ns
+        self.t0_ns = t0 = mono()
+        self._next_fcu = 0.0
+        if ready is not None:
+            ready(self)
+        dt = self.dt_ns
+        max_due = max(1, round(MAX_CATCHUP_S * 1e9 / dt))
+        end = None if duration_s is None else round(duration_s * 1e9)
+        k = 0
+        try:
+            while not stop.is_set():
+                now = mono() - t0
+                if end is not None and now >= end:
+                    break
+                self.px4.poll(now)
+                due = now // dt + 1 - k
+                if due > max_due:
+                    self.skipped_steps += due - max_due
+                    k += due - max_due
+                    due = max_due
+                for _ in range(due):
+                    self._step(k)
+                    k += 1
+                self.streamer.flush(mono() - t0)
+                self.steps = k
+                await asyncio.sleep(max(0.0, (k * dt - (mono() - t0)) * 1e-9))
+        finally:
+            self.natnet.close()
+            self.px4.close()
+            if self.servo is not None:
+                self.servo.stop()
+
+    def save_truth(self, path: str | Path) -> None:
+        np.savez(path, t_ns=np.asarray(self.truth_t, dtype=np.int64),
+                 p_w=np.asarray(self.truth_p), q_wb=np.asarray(self.truth_q),
+                 skipped_steps=self.skipped_steps, steps=self.steps)
+
+
+def serve(sc: Scenario, seed: int, *, px4_url: str, servo_link: str | None, duration_s=None,
+          truth_path: str | None = None, natnet_command_port: int = 1510,
+          natnet_data_port: int = 1511) -> HilSim:
+    """Run until SIGINT/SIGTERM (or `duration_s`); the servo bus appears at `servo_link`."""
+    from companion.adapters.servo import ServoBusConfig, servo_joints
+
+    joints, gripper = servo_joints(ServoBusConfig(), sc.companion.arm)
+    sim = HilSim(sc, seed, px4_url=px4_url, servo_joints=joints, servo_gripper=gripper,
+                 servo_link=servo_link, natnet_command_port=natnet_command_port,
+                 natnet_data_port=natnet_data_port)
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+
+        def ready(s: HilSim) -> None:
+            link = s.servo.path if s.servo is not None else "-"
+            print(f"sim serve: {sc.header.name} seed {seed}; PX4 at {px4_url}, NatNet on "
+                  f"{natnet_command_port}/{natnet_data_port}, servo bus at {link}", flush=True)
+
+        await sim.run(duration_s, stop, ready)
+
+    asyncio.run(main())
+    if truth_path:
+        sim.save_truth(truth_path)
+    return sim

@@ -1,0 +1,34 @@
+"""Track error of a HIL dry run: the companion's logged reference against the simulator's truth.
+
+Both sides stamp with the same monotonic clock (one machine), so the truth, recorded by
+`sim serve --truth`, is interpolated at each logged control tick. Scored as in the lockstep
+metrics: ticks in aerial mode from `from_s` after the mission started.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from companion.logging.reader import read_log
+
+
+def hil_track_error(log_path: str | Path, truth_path: str | Path, from_s: float) -> dict:
+    t_ref, p_ref = [], []
+    for _topic, _t, msg in read_log(Path(log_path), topics={"/out/control"}):
+        if msg.mode == "aerial":
+            t_ref.append(msg.header.stamp_ns)
+            p_ref.append(msg.p_ref_w)
+    if not t_ref:
+        raise ValueError(f"{log_path}: no aerial control ticks logged")
+    t_ref = np.asarray(t_ref, dtype=np.int64)
+    p_ref = np.asarray(p_ref)
+    truth = np.load(truth_path)
+    tt, pt = truth["t_ns"], truth["p_w"]
+    scored = (t_ref >= t_ref[0] + round(from_s * 1e9)) & (t_ref <= tt[-1])
+    t_s = t_ref[scored]
+    p_true = np.column_stack([np.interp(t_s, tt, pt[:, i]) for i in range(3)])
+    err = np.linalg.norm(p_true - p_ref[scored], axis=1)
+    return {"track_error_avg_m": float(err.mean()), "track_error_max_m": float(err.max()),
+            "ticks_scored": int(scored.sum()), "sim_skipped_steps": int(truth["skipped_steps"])}

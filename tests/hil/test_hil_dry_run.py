@@ -1,0 +1,74 @@
+"""The HIL dry run, short: `sim serve` and the real service (`companion run`) as two processes,
+talking MAVLink on UDP, NatNet on UDP and the servo protocol on a pty, in real time.
+
+The flight must go through the whole lifecycle (connect, preflight, stream, arm, offboard,
+mission, land, disarm, clean exit) and track within 1.5x of the lockstep run of the same
+mission and seed (plus 1 mm, the lockstep error's seed-to-seed spread, since real-time timing
+differs from run to run).
+"""
+
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from companion.app import run_sim
+from sim.hil_metrics import hil_track_error
+
+MISSION = ("mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 3.5}, "
+           "{kind: goto, target_w: [0.6, 0.3, 1.1]}, "
+           "{kind: hover, target_w: [0.6, 0.3, 1.1], duration_s: 1.5}]")
+
+
+def _free_udp_ports(n):
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+@pytest.mark.timeout(180)
+def test_hil_dry_run_flies_like_lockstep(tmp_path):
+    px4, cmd, data = _free_udp_ports(3)
+    link = str(tmp_path / "servo")
+    truth = tmp_path / "truth.npz"
+    log = tmp_path / "run.mcap"
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "sim", "serve", "--scenario", "waypoint-box", "--seed", "3",
+         "--set", MISSION, "--px4-url", f"udpout:127.0.0.1:{px4}",
+         "--natnet-command-port", str(cmd), "--natnet-data-port", str(data),
+         "--servo-link", link, "--duration", "60", "--truth", str(truth)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not (tmp_path / "servo").exists():  # the peer is up once its pty link exists
+            assert sim.poll() is None, sim.stdout.read()
+            assert time.monotonic() < deadline, "sim serve did not come up"
+            time.sleep(0.1)
+        svc = subprocess.run(
+            [sys.executable, "-m", "companion.cli", "run", "--config", "configs/hil.yaml",
+             "--set", MISSION, "--set", f"live.px4.url=udpin:127.0.0.1:{px4}",
+             "--set", f"live.mocap.command_port={cmd}", "--set", f"live.mocap.data_port={data}",
+             "--set", f"live.servo.port={link}", "--set", "live.land_wait_s=0.5",
+             "--log", str(log)],
+            capture_output=True, text=True, timeout=120)
+    finally:
+        sim.terminate()
+        out, _ = sim.communicate(timeout=30)
+    text = svc.stdout + svc.stderr
+    assert svc.returncode == 0, text
+    for step in ("PX4 connected", "estimator healthy", "offboard: flying the mission",
+                 "mission done", "mission complete"):
+        assert step in text, f"missing {step!r} in the service log:\n{text}"
+    assert truth.exists(), out
+    # scored from 3 s into the mission, as the lockstep scenario (thrust and bias convergence)
+    hil = hil_track_error(log, truth, from_s=3.0)
+    lock = run_sim("waypoint-box", 3, [MISSION],).metrics
+    assert hil["ticks_scored"] > 500
+    for key in ("track_error_avg_m", "track_error_max_m"):
+        assert hil[key] <= 1.5 * lock[key] + 0.001, (key, hil, lock[key])
