@@ -36,6 +36,9 @@ class LiveConfig:
     servo: ServoBusConfig = section(ServoBusConfig, "the arm's servo bus")
     estimator_timeout_s: float = param(20.0, "s", 1.0, 600.0,
                                        "give up if the estimator is not healthy by then")
+    control_lost_abort_s: float = param(3.0, "s", 0.1, 60.0,
+                                        "out of aerial control this long in flight: abort "
+                                        "(PX4 has failsafed by then); a shorter drop resumes")
     land_wait_s: float = param(3.0, "s", 0.0, 120.0,
                                "after the mission: PX4 lands this long before the disarm")
     log_dir: str = param("logs", "", desc="where the MCAP logs go")

@@ -20,6 +20,7 @@ import gc
 import json
 import logging
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -143,7 +144,20 @@ class Service:
         await self.px4.arm()
         await self.px4.start_offboard()
         log.info("offboard: flying the mission")
-        await self._until(lambda: self.pipeline.mission_done, 24 * 3600.0, "the mission")
+        lost_since = None
+        while not self.pipeline.mission_done:
+            if self.stop.is_set():
+                raise FlightAborted("stopped during the mission")
+            # out of AERIAL (PX4 left offboard, the link dropped, the estimator failed) for
+            # longer than PX4's own offboard-loss time: PX4 has failsafed, do not take it back
+            if self.pipeline.modes.mode != modes.AERIAL:
+                lost_since = lost_since or time.monotonic()
+                if time.monotonic() - lost_since > live.control_lost_abort_s:
+                    raise FlightAborted(f"not in control for {live.control_lost_abort_s:.0f} s "
+                                        f"(mode {self.pipeline.modes.mode})")
+            else:
+                lost_since = None
+            await asyncio.sleep(0.02)
         log.info("mission done")
 
     async def _land(self) -> None:
@@ -170,6 +184,9 @@ class Service:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, on_signal)
         gc.freeze()  # setup is done: keep the collector off what will live forever
+        # the servo bus and the log feeder run in threads: a 5 ms GIL switch interval (the
+        # default) would let either hold up a tick that is due for that long
+        sys.setswitchinterval(0.0005)
         readers = [asyncio.create_task(self.px4.run(self._put), name="px4"),
                    asyncio.create_task(self.mocap.run(self._put), name="mocap")]
         if self.servo is not None:
