@@ -110,6 +110,8 @@ class HilSim:
                 self.servo.sync()
         if px4.armed:
             veh.step(self.dt_ns * 1e-9, fcu.u)
+        else:
+            veh.hold_still()
         if k % TRUTH_EVERY == 0:
             self.truth_t.append(self.t0_ns + t)
             self.truth_p.append(veh.body_origin_w())

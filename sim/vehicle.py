@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from companion.dynamics.frames import qmul, qnormalize, qrotate
+from companion.dynamics.frames import qmul, qnormalize, qrotate, qrotate_inv
 from sim.noise import Normals
 from sim.profile import VehicleTruth
 from sim.truth import Truth
@@ -90,6 +90,15 @@ class Vehicle:
         wr = (wy * r[2] - wz * r[1], wz * r[0] - wx * r[2], wx * r[1] - wy * r[0])
         d = qrotate(self.q, wr)
         return (self.v[0] + d[0], self.v[1] + d[1], self.v[2] + d[2])
+
+    def hold_still(self) -> None:
+        """On the stand (before arming, after disarming): no motion, the IMU reads gravity."""
+        self.v = [0.0, 0.0, 0.0]
+        self.w = [0.0, 0.0, 0.0]
+        self.a_w = (0.0, 0.0, 0.0)
+        self.domega_b = (0.0, 0.0, 0.0)
+        self.specific_force_b = qrotate_inv(self.q, (0.0, 0.0, self.g))
+        self._imu_acc = [0.0] * 7
 
     def imu_average(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """Mean specific force and body rate since the last call: what PX4 reports.

@@ -312,7 +312,8 @@ def _imu(marker: float):
 
 def test_foreign_and_malformed_packets_are_dropped_and_counted():
     async def main():
-        async with connected() as (sim, link, got):
+        # decoding, not timing: take the marker IMU frames whether or not TIMESYNC has converged
+        async with connected(link_kw={"hold_imu_until_synced": False}) as (sim, link, got):
             addr = ("127.0.0.1", link.local_address[1])
             raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             before = link.counters()
@@ -455,7 +456,7 @@ def test_serial_stream_over_a_pty_is_decoded():
     name = os.ttyname(slave)
 
     async def main():
-        link = Px4Link(f"serial:{name}:921600")
+        link = Px4Link(f"serial:{name}:921600", hold_imu_until_synced=False)  # no TIMESYNC
         link.open()  # raw mode set before any byte arrives (a cooked tty would mangle them)
         got: list = []
         task = asyncio.create_task(link.run(got.append))

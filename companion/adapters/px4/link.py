@@ -363,9 +363,13 @@ class Px4Link:
                  link_timeout_s: float = 2.0, heartbeat_hz: float = 1.0,
                  timesync_hz: float = 10.0, streams: dict[int, float] | None = None,
                  prestream_s: float = 1.0, mocap_frame: str = "ned", mocap_max_hz: float = 50.0,
-                 mocap_pos_sigma_m: float = 0.001, mocap_att_sigma_rad: float = 0.01):
+                 mocap_pos_sigma_m: float = 0.001, mocap_att_sigma_rad: float = 0.01,
+                 hold_imu_until_synced: bool = True):
+        """`hold_imu_until_synced`: drop IMU samples until TIMESYNC gives PX4's clock offset
+        (see `_on_imu`); off only to decode a stream from something that never syncs."""
         if mocap_frame not in ("ned", "frd"):
             raise ValueError("mocap_frame must be 'ned' or 'frd'")
+        self.hold_imu_until_synced = hold_imu_until_synced
         self.url = url
         self.clock = clock or MonotonicClock()
         self.px4_sysid, self.px4_compid = px4_sysid, px4_compid
@@ -547,6 +551,12 @@ class Px4Link:
 
     def _on_imu(self, m, recv_ns: int) -> None:
         self._c["imu"] += 1
+        if self.sync.offset_ns is None and self.hold_imu_until_synced:
+            # without PX4's clock offset the stamp would be the arrival time, a link latency
+            # later than the sample, and then jump back when the offset arrives: the estimator
+            # would mix two timebases. Hold the IMU back until TIMESYNC has converged.
+            self._c["imu_unsynced_dropped"] += 1
+            return
         self._seq["imu"] += 1
         stamp = self._stamp(m.time_usec * 1000, recv_ns)
         self._emit(ImuSample(
