@@ -4,6 +4,7 @@
                   [--json]
     companion run --config FILE [--scenario NAME] [--set KEY=VALUE ...] [--log FILE]
                                        the live service (the systemd unit runs this)
+    companion preflight --config FILE  PX4's parameters that matter, and what to change
     companion check-config FILE        validate a companion config file (field, value, reason)
     companion params                   every parameter with its unit, bounds and meaning
     companion scenarios                the scenarios the simulator knows
@@ -42,6 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--scenario", help="fly this scenario's mission (HIL dry run with sim serve)")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     r.add_argument("--log", type=Path, help="MCAP log (default: live.log_dir/flight-TIME.mcap)")
+
+    pf = sub.add_parser("preflight", help="read PX4's parameters that matter, say what to change")
+    pf.add_argument("--config", type=Path, required=True)
+    pf.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
 
     c = sub.add_parser("check-config", help="validate a companion config file")
     c.add_argument("file", type=Path)
@@ -83,22 +88,49 @@ def _sim(args) -> int:
 
 
 def _run(args) -> int:
-    from companion.config.params import CompanionConfig
-    from companion.config.schema import apply_override, load, read_yaml
     from companion.service.runtime import run_service
 
-    data = read_yaml(args.config)
-    if args.scenario:
+    return run_service(_load_config(args.config, args.overrides, args.scenario), args.log)
+
+
+def _load_config(path: Path, overrides: list[str], scenario: str | None = None):
+    from companion.config.params import CompanionConfig
+    from companion.config.schema import apply_override, load, read_yaml
+
+    data = read_yaml(path)
+    if scenario:
         from sim.scenario import merge, scenario_path
 
-        data = merge(data, read_yaml(scenario_path(args.scenario)).get("companion") or {})
-    for ov in args.overrides:
+        data = merge(data, read_yaml(scenario_path(scenario)).get("companion") or {})
+    for ov in overrides:
         apply_override(data, ov)
     try:
-        cfg = load(CompanionConfig, data)
+        return load(CompanionConfig, data)
     except ConfigError as e:
-        raise ConfigError(e.problems, str(args.config)) from None
-    return run_service(cfg, args.log)
+        raise ConfigError(e.problems, str(path)) from None
+
+
+def _preflight(args) -> int:
+    import asyncio
+
+    from companion.adapters.px4 import Px4Link, preflight
+
+    cfg = _load_config(args.config, args.overrides)
+
+    async def check() -> list:
+        link = Px4Link(cfg.live.px4.url)
+        task = asyncio.create_task(link.run(lambda m: None))
+        try:
+            await link.wait_connected(cfg.live.px4.connect_timeout_s)
+            return await preflight(link, cfg.px4)
+        finally:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+
+    findings = asyncio.run(check())
+    for f in findings:
+        print(f"{f.level:8} {f.param:18} {f.value!s:>12}  {f.message}")
+    return 1 if any(f.level == "warning" for f in findings) else 0
 
 
 def _check_config(args) -> int:
@@ -138,8 +170,8 @@ def _finite(obj):
     return obj
 
 
-_COMMANDS = {"sim": _sim, "run": _run, "check-config": _check_config, "params": _params,
-             "scenarios": _scenarios}
+_COMMANDS = {"sim": _sim, "run": _run, "preflight": _preflight, "check-config": _check_config,
+             "params": _params, "scenarios": _scenarios}
 
 if __name__ == "__main__":
     sys.exit(main())
