@@ -132,6 +132,63 @@ class GraspObject:
 
 
 @config
+class ContactProfile:
+    """The two passive wheels and the surfaces (profile: "Surfaces and contact"; paper III-B).
+
+    The stiffness and damping are the simulator's, not the profile's: chosen so that the weight
+    pressing sinks a wheel well under 1 mm and the vertical mode of a drop is at least critically
+    damped (see sim/contact.py for the numbers)."""
+
+    wheel_radius_m: float = param(0.17, "m", 0.01, 1.0, "passive wheel radius r_wh")
+    wheel_inertia_kgm2: float = param(4e-4, "kg m^2", 1e-7, 1.0,
+                                      "each wheel's inertia about its axle I_wh (eq. 10, 11)")
+    half_track_m: float = param(0.24, "m", 0.01, 1.0, "half track l: wheel centres at +-l on y_b")
+    axle_offset_b: Vec3 = param((0.0, 0.0, 0.0), "m", -0.5, 0.5,
+                                "axle midpoint from the body origin, body FLU axes")
+    rolling_friction: float = param(0.03, "", 0.0, 1.0, "nominal rolling friction mu_r (eq. 9)")
+    rolling_friction_frac: float = param(0.30, "", 0.0, 0.9, "truth = nominal x (1 +- frac)")
+    static_friction: float = param(0.6, "", 0.0, 5.0,
+                                   "static friction limit mu_s: no lateral slip while "
+                                   "|F_lat| <= mu_s F_n (eq. 12), sliding beyond")
+    normal_stiffness_n_per_m: float = param(1.0e5, "N/m", 1e2, 1e8, "per wheel, along the normal")
+    normal_damping_ns_per_m: float = param(750.0, "N s/m", 0.0, 1e6,
+                                           "per wheel; >= sqrt(2 k m) for m <= 2.8 kg: the "
+                                           "drop's vertical mode is at least critically damped")
+    lateral_stiffness_n_per_m: float = param(5.0e4, "N/m", 1e2, 1e8,
+                                             "per wheel, stick spring along the axle")
+    lateral_damping_ns_per_m: float = param(250.0, "N s/m", 0.0, 1e6,
+                                            "per wheel, along the axle while sticking")
+    rolling_damping_ns_per_m: float = param(
+        1.0e4, "N s/m", 1.0, 1e8, "per wheel, ties the rim speed to the hub speed (the no-slip "
+        "rolling constraint, stiff: the wheel's spin is integrated implicitly)")
+    max_depth_m: float = param(0.05, "m", 0.001, 1.0,
+                               "a point deeper than this below a plane is behind it: no contact")
+    tip_stiffness_n_per_m: float = param(1.0e4, "N/m", 1e2, 1e7, "tool tip (pen) normal stiffness")
+    tip_damping_ns_per_m: float = param(100.0, "N s/m", 0.0, 1e5, "tool tip normal damping")
+    tip_friction: float = param(0.3, "", 0.0, 5.0,
+                                "tool tip Coulomb friction; ESTIMATE (felt pen on a whiteboard)")
+    tip_tangent_damping_ns_per_m: float = param(
+        100.0, "N s/m", 1.0, 1e5, "tool tip friction is viscous below mu F_n / this speed "
+        "(regularised Coulomb; explicit, so bounded by the tip's effective mass)")
+
+
+@config
+class Plane:
+    """A flat rectangle a scenario puts in the world. Frames as paper-notes.md: normal
+    n = R_z(azimuth) R_y(inclination) e_z (out of the surface, toward the free side), in-plane
+    axes u = R_z(az) R_y(incl) e_x (downhill when inclined) and v = R_z(az) e_y (horizontal)."""
+
+    name: str = param("plane", "", desc="label in the contact info and the metrics")
+    point_w: Vec3 = param((0.0, 0.0, 0.0), "m", -100.0, 100.0, "centre of the rectangle, world")
+    inclination_deg: float = param(0.0, "deg", 0.0, 180.0,
+                                   "gamma: 0 floor, 90 wall, 180 ceiling")
+    azimuth_deg: float = param(0.0, "deg", -180.0, 180.0,
+                               "heading of the normal's horizontal part about z_w")
+    half_extent_m: tuple[float, float] = param((100.0, 100.0), "m", 0.0, 1000.0,
+                                               "half sizes along u and v; contact ends beyond")
+
+
+@config
 class SimProfile:
     physics_hz: float = param(1000.0, "Hz", 100.0, 10000.0, "fixed physics step")
     vehicle: VehicleTruth = section(VehicleTruth)
@@ -141,7 +198,9 @@ class SimProfile:
     mocap: MocapProfile = section(MocapProfile)
     link: LinkProfile = section(LinkProfile)
     arm: ArmProfile = section(ArmProfile)
+    contact: ContactProfile = section(ContactProfile)
     objects: tuple[GraspObject, ...] = items(GraspObject, desc="graspable objects (scenarios)")
+    planes: tuple[Plane, ...] = items(Plane, desc="contact surfaces (scenarios)")
 
 
 def load_profile(path: str | Path = PROFILE_PATH, overrides: list[str] = ()) -> SimProfile:

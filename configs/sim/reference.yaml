@@ -69,3 +69,10 @@ arm:
   feedback_latency_s: 0.001
   feedback_jitter_s: 0.0005
   gripper_travel_s: 0.3
+contact:
+  wheel_radius_m: 0.17
+  wheel_inertia_kgm2: 4.0e-4   # each of the two passive wheels
+  half_track_m: 0.24
+  rolling_friction: 0.03       # mu_r, truth = nominal +- 30 %
+  rolling_friction_frac: 0.30
+  static_friction: 0.6         # mu_s: no lateral slip while |F_lat| <= mu_s F_n
