@@ -1,0 +1,349 @@
+"""Terrestrial-mode controller (paper IV-B): eq. 16 position/velocity PID along x_r, the LOS
+heading law of eq. 17 with K(gamma) of eq. 17b, the thrust magnitude of eq. 18 and the pitch of
+eq. 19, with the rolling-frame kinematics of companion.dynamics.rolling.
+
+What is implemented, law by law, and where it departs from the paper's text:
+
+- Eq. 16: the cascade runs on world vectors as written, with the component along the surface
+  normal removed from the errors (the contact holds it; integrating it would only wind up).
+  K_d,p multiplies dP_e/dt = V_d - V (exact, no differencing); K_d,v a low-passed difference of
+  V_e. ^rA_x,d is the x_r row of R_w^r applied to A'_d (eq. 16c), x_r from the *measured* heading:
+  the rotor force acts in the frame the vehicle is in now.
+- Eq. 17: dalpha/dt = K dq/dt, integrated as alpha_law += K wrap(q_k - q_k-1), with q the LOS
+  angle measured in the surface plane from the same axis as alpha (on the floor: from x_w, the
+  paper's definition). The LOS target is the reference point `los_lookahead_s` ahead on the
+  reference (p_d + T v_d): to the reference point itself the LOS is undefined when the tracking is
+  good. Within `los_min_dist_m` the law is held and the LOS re-latched (no jump). The law is
+  invariant to q -> q + pi, so it steers the same rolling forward or backward; it starts at the
+  measured heading. Two additions, both zero on a straight reference: (1 - K) w_ref with w_ref
+  the reference's turn rate (pure eq. 17 with K != 1 cannot follow a steady turn: the heading
+  error to the LOS drifts at (K - 1) w; with it a circle needs no error), and a lead
+  `yaw_lag_s` * w_ref for PX4's yaw lag. The rate limit acts on the output only (clipping the
+  law's noisy increments would make its state random-walk).
+- Eq. 17b, unit of gamma: RADIANS (K = 1.105 on the floor, 1.320 on a wall). Test:
+  tests/unit/test_terrestrial.py::test_eq17b_unit_from_the_closed_loop -- a unicycle with PX4's
+  yaw loop (P 2.8 1/s, 50 ms rate lag, 20 ms delay) and 0.2 mm position noise tracking the 0.15 m
+  circle at 0.1 m/s on 30/60/90 deg surfaces (circle-terrestrial-90). With gamma in rad the path
+  error stays sub-millimetre; in degrees (K = 5.2 / 9.3 / 13.4) the LOS loop's crossover, about
+  K / los_lookahead_s = 27 rad/s at 90 deg, is far above the yaw bandwidth: the heading
+  oscillates into its rate limit and the vehicle leaves the circle by centimetres. In radians the
+  fit is a 20 % schedule around pure pursuit (K = 1), the paper's "slightly stronger lead on
+  steeper surfaces"; and it is the unit eq. 18 must be read in too.
+- Eq. 18, unit of gamma: RADIANS (per the design notes: in degrees the magnitude turns negative
+  above about 23 deg; in radians it is 0.673 mg on the floor, 0.696 mg on a wall).
+- Eq. 19: tan(delta + theta) = F_x / F_z in the rolling frame (eq. 6: F_r = U1 [sin, 0, cos] of
+  delta + theta), evaluated with atan2 so the quadrant is kept; theta_d = (delta+theta)_d - delta.
+  F_x = m A_x,d + m g cos a sin g + mu_r s F_n + f_wh - f_arm,x and F_z = m g cos g - f_arm,z - F_n
+  where f_arm is the arm's force ON the vehicle (the convention of the aerial controller, eq. 14;
+  eq. 12 writes ^r f_0 with the opposite sign), f_wh = 2 I_wh A_x,d / r_wh^2 (eq. 10) and s the
+  sign of the commanded rolling speed, smoothed. F_n is the unknown that eq. 18 fixes:
+  U1^2 = F_x(F_n)^2 + F_z(F_n)^2 = ||F||^2 has two roots; we take the smaller normal force that
+  keeps the contact (F_n >= the minimum below), else the larger (the thrust presses into the wall,
+  F_z < 0, on steep surfaces).
+- Contact requirements (eq. 12): F_n >= max(min_normal_force_n, |lateral load| / (mu_s * use),
+  |arm torque about x_r| / l) -- the last keeps both wheels loaded (eq. 12, 4th row).
+- When eq. 18's ||F|| cannot meet them and the x_r force at once -- always on a wall heading up,
+  where the tangential component alone must carry the weight, and eq. 18 gives 0.70 mg --
+  `thrust_policy = "raise"` (default) raises ||F|| to the least thrust that meets them all;
+  `"eq18"` keeps eq. 18's magnitude and saturates the x_r component. Either way the thrust is
+  capped at `thrust_limit_frac` of the vehicle's maximum, the contact keeps priority and the x_r
+  component is saturated, and `info` reports raised / saturated / shortfall_n. The integrators
+  do not integrate while saturated.
+- Roll 0: the setpoint is R_wr(alpha_sp) R_y(delta + theta): no roll relative to the rolling
+  frame, i.e. the axle stays in the surface (a world roll of eq. 2a on a wall).
+- Arm terms: its force enters eq. 19 (above) and the lateral load; its torque about x_r is carried
+  by the wheels (eq. 12, 4th row) and sets the normal force needed to keep both loaded; the rest
+  is returned as `arm_torque_ff_b` for the torque feed-forward (control/torque_ff.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from companion.config.params import VehicleModel
+from companion.config.schema import config, param
+from companion.dynamics.frames import Quat, Vec3, qrotate_inv
+from companion.dynamics.rolling import (
+    Surface,
+    attitude_on_surface,
+    contact_angles,
+    in_plane_angle,
+    pose_on_surface,
+    rolling_axes,
+)
+from companion.reference.trajectory import RefSample
+
+
+@config
+class TerrestrialConfig:
+    """Terrestrial-mode controller (paper IV-B). gamma in the fits is in rad (see the module)."""
+
+    kp_pos: float = param(2.0, "1/s", 0.0, 20.0, "K_p,p of eq. 16a: position error -> velocity")
+    kd_pos: float = param(0.0, "", 0.0, 5.0, "K_d,p of eq. 16a: position-error rate -> velocity")
+    ki_pos: float = param(0.0, "1/s^2", 0.0, 20.0, "K_i,p of eq. 16a: integral of the error")
+    kp_vel: float = param(4.0, "1/s", 0.0, 50.0, "K_p,v of eq. 16b: velocity error -> accel")
+    kd_vel: float = param(0.0, "", 0.0, 5.0, "K_d,v of eq. 16b: velocity-error rate -> accel")
+    ki_vel: float = param(2.0, "1/s^2", 0.0, 50.0, "K_i,v of eq. 16b: integral of the error")
+    vel_d_filter_s: float = param(0.02, "s", 0.0, 1.0,
+                                  "low-pass time constant of the K_d,v difference")
+    pos_int_limit_mps: float = param(0.2, "m/s", 0.0, 5.0, "clamp of K_i,p's contribution")
+    vel_int_limit_mps2: float = param(1.0, "m/s^2", 0.0, 10.0, "clamp of K_i,v's contribution")
+    max_vel_mps: float = param(1.0, "m/s", 0.05, 5.0, "limit of the commanded velocity V'_d")
+    max_accel_mps2: float = param(2.0, "m/s^2", 0.1, 10.0, "limit of ^rA_x,d")
+
+    k_los_slope: float = param(0.137, "1/rad", -10.0, 10.0, "eq. 17b: K = slope * gamma + offset")
+    k_los_offset: float = param(1.1051, "", 0.0, 20.0, "eq. 17b offset (K on the floor)")
+    los_lookahead_s: float = param(0.5, "s", 0.0, 5.0,
+                                   "LOS target: the reference point this far ahead (p_d + T v_d)")
+    los_min_dist_m: float = param(0.01, "m", 1e-4, 1.0,
+                                  "hold the heading while the LOS target is closer than this")
+    turn_rate_ff: float = param(1.0, "", 0.0, 1.0,
+                                "weight of the reference turn-rate term (1 - K) w_ref added to "
+                                "eq. 17 (0 = the paper's law alone)")
+    yaw_lag_s: float = param(0.357, "s", 0.0, 2.0,
+                             "lead of the heading setpoint on the reference turn rate, for "
+                             "PX4's yaw lag (1/MC_YAW_P); 0 = off")
+    max_heading_rate_radps: float = param(1.5, "rad/s", 0.01, 10.0,
+                                          "limit of the heading setpoint's rate")
+
+    thrust_c2: float = param(-0.002, "1/rad^2", -1.0, 1.0, "eq. 18: ||F||/mg, gamma^2 term")
+    thrust_c1: float = param(0.0179, "1/rad", -1.0, 1.0, "eq. 18: ||F||/mg, gamma term")
+    thrust_c0: float = param(0.6728, "", 0.0, 2.0, "eq. 18: ||F||/mg on the floor")
+    thrust_policy: str = param("raise", "", choices=("raise", "eq18"),
+                               desc="when eq. 18's ||F|| is too small: raise it to the least "
+                               "feasible thrust, or keep it and saturate the x_r component")
+    thrust_limit_frac: float = param(0.9, "", 0.1, 1.0, "cap, fraction of the maximum thrust")
+    min_normal_force_n: float = param(2.0, "N", 0.0, 50.0, "least normal force kept (contact)")
+
+    mu_roll: float = param(0.03, "", 0.0, 0.5, "rolling friction mu_r (eq. 9), nominal")
+    mu_static: float = param(0.6, "", 0.05, 2.0, "static friction limit mu_s (eq. 12), nominal")
+    lateral_friction_use: float = param(0.7, "", 0.1, 1.0,
+                                        "fraction of mu_s relied on against lateral slip")
+    roll_speed_eps_mps: float = param(0.02, "m/s", 1e-4, 1.0,
+                                      "speed over which the rolling friction's sign is smoothed")
+    wheel_inertia_kgm2: float = param(4e-4, "kg m^2", 0.0, 0.1, "I_wh, each wheel (eq. 10)")
+    wheel_radius_m: float = param(0.17, "m", 0.01, 1.0, "r_wh (eq. 10)")
+    half_track_m: float = param(0.24, "m", 0.01, 1.0, "l, half the wheel track (eq. 9b, 12)")
+
+
+@dataclass(frozen=True, slots=True)
+class TerrestrialInfo:
+    alpha_rad: float  # measured heading on the surface
+    alpha_sp_rad: float  # heading setpoint (eq. 17 integrated)
+    los_rad: float  # LOS angle q in the plane (nan while held)
+    k_los: float  # K of eq. 17b
+    v_cmd_w: Vec3  # V'_d, eq. 16a
+    a_cmd_w: Vec3  # A'_d, eq. 16b
+    a_x_cmd_r: float  # ^rA_x,d, eq. 16c
+    phi_rad: float  # eq. 2a at the setpoint heading
+    dpsi_rad: float  # eq. 2b
+    delta_rad: float  # eq. 3 at the measured heading
+    beta_sp_rad: float  # (delta + theta)_d, eq. 19
+    theta_sp_rad: float  # theta_d = beta_sp - delta
+    force_r: Vec3  # rotor force in the rolling frame (F_x, 0, F_z)
+    force_w: Vec3  # the same in world
+    normal_force_n: float  # F_n the solution implies
+    normal_force_req_n: float  # the least F_n the contact needs
+    thrust_eq18_n: float  # ||F|| of eq. 18
+    thrust_raised: bool  # eq. 18's ||F|| was too small and was raised
+    saturated: bool  # the x_r force could not be produced in full
+    shortfall_n: float  # x_r force missing (0 unless saturated)
+    arm_torque_ff_b: Vec3  # arm torque the rotors must meet (the wheels take its x_r part)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _dot(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _in_plane(a: Vec3, n: Vec3) -> Vec3:
+    k = _dot(a, n)
+    return (a[0] - k * n[0], a[1] - k * n[1], a[2] - k * n[2])
+
+
+def k_los(cfg: TerrestrialConfig, gamma_rad: float) -> float:
+    """Eq. 17b, gamma in rad."""
+    return cfg.k_los_slope * gamma_rad + cfg.k_los_offset
+
+
+def thrust_eq18(cfg: TerrestrialConfig, gamma_rad: float, mass_kg: float, g: float) -> float:
+    """Eq. 18, gamma in rad: ||F|| in N."""
+    return (cfg.thrust_c2 * gamma_rad ** 2 + cfg.thrust_c1 * gamma_rad + cfg.thrust_c0) \
+        * mass_kg * g
+
+
+@dataclass(frozen=True, slots=True)
+class ForceSolution:
+    f_x: float  # rotor force along x_r
+    f_z: float  # along z_r (negative: pressing into the surface)
+    normal_force: float
+    thrust: float
+    raised: bool
+    saturated: bool
+    shortfall: float
+
+
+def solve_thrust_pitch(a0: float, n0: float, mu_s: float, f_req: float, u18: float,
+                       u_max: float, raise_thrust: bool = True) -> ForceSolution:
+    """Eqs. 18-19 for the rotor force in the rolling frame (x_r, z_r), the normal force F_n the
+    unknown: F_x = a0 + mu_s F_n, F_z = n0 - F_n, F_x^2 + F_z^2 = u18^2 (eq. 18), F_n >= f_req.
+
+    a0: x_r force needed without rolling friction; n0: normal force without thrust; mu_s: the
+    rolling friction coefficient times the (smoothed) sign of the motion.
+    """
+    k = 1.0 + mu_s * mu_s
+    f_star = (n0 - a0 * mu_s) / k  # F_n of the least thrust
+
+    def force(fn: float) -> tuple[float, float]:
+        return a0 + mu_s * fn, n0 - fn
+
+    fn_min_u = max(f_star, f_req)
+    u_min = math.hypot(*force(fn_min_u))
+    raised = False
+    if u18 >= u_min:
+        b = n0 - a0 * mu_s
+        disc = max(0.0, b * b - k * (a0 * a0 + n0 * n0 - u18 * u18))
+        lo, hi = (b - math.sqrt(disc)) / k, (b + math.sqrt(disc)) / k
+        fn, u = (lo if lo >= f_req else hi), u18
+    elif raise_thrust:
+        fn, u, raised = fn_min_u, u_min, True
+    else:
+        fn, u = None, u18
+    if fn is not None and u <= u_max:
+        fx, fz = force(fn)
+        return ForceSolution(fx, fz, fn, math.hypot(fx, fz), raised, False, 0.0)
+    # saturate: keep the contact (F_n >= f_req, as little pressing as allowed), give x_r the rest
+    u = min(u, u_max)
+    fn = max(f_req, n0)
+    need, fz = force(fn)
+    if abs(fz) > u:
+        fz = math.copysign(u, fz)
+    fx = math.copysign(math.sqrt(max(0.0, u * u - fz * fz)), need)
+    if abs(fx) > abs(need):
+        fx = need
+    return ForceSolution(fx, fz, n0 - fz, math.hypot(fx, fz), raised or u > u18, True,
+                         abs(need) - abs(fx))
+
+
+class TerrestrialController:
+    def __init__(self, cfg: TerrestrialConfig, vehicle: VehicleModel):
+        self.cfg = cfg
+        self.g = vehicle.gravity_mps2
+        self.u_max = cfg.thrust_limit_frac * vehicle.max_thrust_n
+        self.reset()
+
+    def reset(self) -> None:
+        self.int_p: list[float] = [0.0, 0.0, 0.0]  # K_i,p * integral of P_e (m/s)
+        self.int_v: list[float] = [0.0, 0.0, 0.0]  # K_i,v * integral of V_e (m/s^2)
+        self.prev_ev: Vec3 | None = None
+        self.dev_lp: list[float] = [0.0, 0.0, 0.0]
+        self.alpha_sp: float | None = None  # heading setpoint sent (rate limited)
+        self.alpha_law = 0.0  # eq. 17 integrated
+        self.q_prev: float | None = None
+        self.saturated = False
+        self.a_cmd_w: Vec3 = (0.0, 0.0, 0.0)
+
+    def update(self, dt: float, p_w: Vec3, v_w: Vec3, q_wb: Quat, ref: RefSample,
+               surface: Surface, arm_force_w: Vec3 = (0.0, 0.0, 0.0),
+               arm_torque_b: Vec3 = (0.0, 0.0, 0.0), mass_kg: float = 2.22,
+               ) -> tuple[Quat, float, TerrestrialInfo]:
+        """Returns (attitude setpoint q_wb, collective thrust in N, info).
+
+        `mass_kg` as in the aerial controller: the chassis alone when `arm_force_w` carries the
+        arm's reaction (its weight included), chassis plus arm when the arm is a rigid mass.
+        `arm_torque_b` is the arm's torque on the vehicle in body axes about the body origin.
+        """
+        c, g, m = self.cfg, self.g, mass_kg
+        n = surface.normal_w
+        gamma = surface.gamma_rad
+        pose = pose_on_surface(surface, q_wb)
+        alpha = pose.alpha_rad
+        x_r, y_r, _ = rolling_axes(surface, alpha)
+
+        # ---- eq. 16: P/I/D on in-plane world errors
+        integrate = not self.saturated
+        ep = _in_plane(tuple(ref.p_w[i] - p_w[i] for i in range(3)), n)
+        dep = _in_plane(tuple(ref.v_w[i] - v_w[i] for i in range(3)), n)
+        v_cmd = [0.0, 0.0, 0.0]
+        for i in range(3):
+            if integrate:
+                lim = c.pos_int_limit_mps
+                self.int_p[i] = max(-lim, min(lim, self.int_p[i] + c.ki_pos * ep[i] * dt))
+            v_cmd[i] = c.kp_pos * ep[i] + c.kd_pos * dep[i] + self.int_p[i] + ref.v_w[i]
+        vn = math.sqrt(_dot(v_cmd, v_cmd))
+        if vn > c.max_vel_mps:
+            v_cmd = [x * c.max_vel_mps / vn for x in v_cmd]
+        ev = _in_plane(tuple(v_cmd[i] - v_w[i] for i in range(3)), n)
+        a_cmd = [0.0, 0.0, 0.0]
+        k_lp = dt / (c.vel_d_filter_s + dt) if dt > 0 else 0.0
+        for i in range(3):
+            if integrate:
+                lim = c.vel_int_limit_mps2
+                self.int_v[i] = max(-lim, min(lim, self.int_v[i] + c.ki_vel * ev[i] * dt))
+            if self.prev_ev is not None and dt > 0:
+                self.dev_lp[i] += k_lp * ((ev[i] - self.prev_ev[i]) / dt - self.dev_lp[i])
+            a_cmd[i] = c.kp_vel * ev[i] + c.kd_vel * self.dev_lp[i] + self.int_v[i] + ref.a_w[i]
+        self.prev_ev = ev
+        self.a_cmd_w = (a_cmd[0], a_cmd[1], a_cmd[2])
+        a_x = max(-c.max_accel_mps2, min(c.max_accel_mps2, _dot(a_cmd, x_r)))  # eq. 16c
+
+        # ---- eq. 17: LOS heading law, K of eq. 17b
+        k = k_los(c, gamma)
+        if self.alpha_sp is None:
+            self.alpha_sp = self.alpha_law = alpha
+        target = tuple(ref.p_w[i] + c.los_lookahead_s * ref.v_w[i] - p_w[i] for i in range(3))
+        d = _in_plane(target, n)
+        q = in_plane_angle(surface, d) if math.sqrt(_dot(d, d)) >= c.los_min_dist_m else None
+        # the reference's own turn rate, (v_d x a_d) . n / |v_d|^2 (0 when it is not moving)
+        vd2 = _dot(ref.v_w, ref.v_w) - _dot(ref.v_w, n) ** 2
+        w_ref = 0.0
+        if vd2 > (c.los_min_dist_m / max(c.los_lookahead_s, 1e-3)) ** 2:
+            vxa = (ref.v_w[1] * ref.a_w[2] - ref.v_w[2] * ref.a_w[1],
+                   ref.v_w[2] * ref.a_w[0] - ref.v_w[0] * ref.a_w[2],
+                   ref.v_w[0] * ref.a_w[1] - ref.v_w[1] * ref.a_w[0])
+            w_ref = _dot(vxa, n) / vd2
+        if q is not None and self.q_prev is not None:
+            # eq. 17, plus (1 - K) w_ref so that a steady turn needs no heading error
+            self.alpha_law = _wrap(self.alpha_law + k * _wrap(q - self.q_prev)
+                                   + c.turn_rate_ff * (1.0 - k) * w_ref * dt)
+        # lead for PX4's yaw lag, then the rate limit -- on the output only, so that clipped
+        # noise never accumulates in the law's state (it would random-walk)
+        goal = _wrap(self.alpha_law + c.yaw_lag_s * w_ref)
+        lim = c.max_heading_rate_radps * dt
+        self.alpha_sp = _wrap(self.alpha_sp + max(-lim, min(lim, _wrap(goal - self.alpha_sp))))
+        self.q_prev = q
+
+        # ---- eqs. 18-19 in the measured rolling frame
+        f_arm = (_dot(arm_force_w, x_r), _dot(arm_force_w, y_r), _dot(arm_force_w, n))
+        f_wh = 2.0 * c.wheel_inertia_kgm2 * a_x / c.wheel_radius_m ** 2  # eq. 10
+        s = math.tanh(_dot(v_cmd, x_r) / c.roll_speed_eps_mps)  # direction of rolling
+        a0 = m * a_x + m * g * math.cos(alpha) * math.sin(gamma) + f_wh - f_arm[0]
+        n0 = m * g * math.cos(gamma) - f_arm[2]
+        lateral = -m * g * y_r[2] + f_arm[1]  # what the wheels' side friction must hold
+        x_r_b = qrotate_inv(q_wb, x_r)
+        tau_x = _dot(arm_torque_b, x_r_b)  # carried by the wheels (eq. 12, 4th row)
+        f_req = max(c.min_normal_force_n, abs(lateral) / (c.mu_static * c.lateral_friction_use),
+                    abs(tau_x) / c.half_track_m)
+        u18 = thrust_eq18(c, gamma, m, g)
+        sol = solve_thrust_pitch(a0, n0, c.mu_roll * s, f_req, u18, self.u_max,
+                                 raise_thrust=c.thrust_policy == "raise")
+        self.saturated = sol.saturated
+        beta = math.atan2(sol.f_x, sol.f_z)  # eq. 19 with the quadrant kept
+        delta = math.asin(max(-1.0, min(1.0, x_r[2])))  # eq. 3 (x_r's elevation)
+        q_sp = attitude_on_surface(surface, self.alpha_sp, beta)
+        phi, dpsi, _ = contact_angles(gamma, self.alpha_sp)
+        force_w = tuple(sol.f_x * x_r[i] + sol.f_z * n[i] for i in range(3))
+        ff = tuple(arm_torque_b[i] - tau_x * x_r_b[i] for i in range(3))
+        info = TerrestrialInfo(
+            alpha_rad=alpha, alpha_sp_rad=self.alpha_sp, los_rad=math.nan if q is None else q,
+            k_los=k, v_cmd_w=(v_cmd[0], v_cmd[1], v_cmd[2]), a_cmd_w=self.a_cmd_w,
+            a_x_cmd_r=a_x, phi_rad=phi, dpsi_rad=dpsi, delta_rad=delta, beta_sp_rad=beta,
+            theta_sp_rad=_wrap(beta - delta), force_r=(sol.f_x, 0.0, sol.f_z),
+            force_w=force_w, normal_force_n=sol.normal_force, normal_force_req_n=f_req,
+            thrust_eq18_n=u18, thrust_raised=sol.raised, saturated=sol.saturated,
+            shortfall_n=sol.shortfall, arm_torque_ff_b=ff)
+        return q_sp, sol.thrust, info
