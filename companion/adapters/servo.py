@@ -36,7 +36,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from companion.adapters.ports import Put
-from companion.adapters.servo_config import ServoBusConfig
+from companion.config.servo_bus import ServoBusConfig
 from companion.core.clock import Clock, MonotonicClock
 from companion.dynamics.arm_params import N_JOINTS, ArmModelConfig
 from companion.msgs import Header, InputMsg, JointGoals, ServoState

@@ -3,8 +3,8 @@ lifecycle. Part of the companion's config (`live:`); the lockstep simulator igno
 
 from __future__ import annotations
 
-from companion.adapters.servo_config import ServoBusConfig
 from companion.config.schema import config, param, section
+from companion.config.servo_bus import ServoBusConfig
 
 
 @config

@@ -6,11 +6,11 @@ never read from here. `companion check-config FILE` validates a file against thi
 
 from __future__ import annotations
 
+from companion.config.live import LiveConfig
 from companion.config.schema import config, items, param, section
 from companion.control.arm import ArmControlConfig
 from companion.control.torque_ff import Px4LoopModel
 from companion.dynamics.arm_params import ArmModelConfig
-from companion.service.config import LiveConfig
 
 Vec3 = tuple[float, float, float]
 
