@@ -37,9 +37,10 @@ What is implemented, law by law, and where it departs from the paper's text:
   where f_arm is the arm's force ON the vehicle (the convention of the aerial controller, eq. 14;
   eq. 12 writes ^r f_0 with the opposite sign), f_wh = 2 I_wh A_x,d / r_wh^2 (eq. 10) and s the
   sign of the commanded rolling speed, smoothed. F_n is the unknown that eq. 18 fixes:
-  U1^2 = F_x(F_n)^2 + F_z(F_n)^2 = ||F||^2 has two roots; we take the smaller normal force that
-  keeps the contact (F_n >= the minimum below), else the larger (the thrust presses into the wall,
-  F_z < 0, on steep surfaces).
+  U1^2 = F_x(F_n)^2 + F_z(F_n)^2 = ||F||^2 has two roots; we take the smaller normal force if it
+  keeps the contact (F_n >= the minimum below), else F_n = that minimum with the thrust it needs
+  (on steep surfaces F_z = m g cos g - F_n < 0: the thrust presses into the wall). The larger
+  root is never used: on a floor it points the thrust into the ground.
 - Contact requirements (eq. 12): F_n >= max(min_normal_force_n, |lateral load| / (mu_s * use),
   |arm torque about x_r| / l) -- the last keeps both wheels loaded (eq. 12, 4th row).
 - When eq. 18's ||F|| cannot meet them and the x_r force at once -- always on a wall heading up,
@@ -203,29 +204,35 @@ def solve_thrust_pitch(a0: float, n0: float, mu_s: float, f_req: float, u18: flo
 
     fn_min_u = max(f_star, f_req)
     u_min = math.hypot(*force(fn_min_u))
-    raised = False
+    fn: float | None
     if u18 >= u_min:
         b = n0 - a0 * mu_s
-        disc = max(0.0, b * b - k * (a0 * a0 + n0 * n0 - u18 * u18))
-        lo, hi = (b - math.sqrt(disc)) / k, (b + math.sqrt(disc)) / k
-        fn, u = (lo if lo >= f_req else hi), u18
+        lo = (b - math.sqrt(max(0.0, b * b - k * (a0 * a0 + n0 * n0 - u18 * u18)))) / k
+        # eq. 18 exactly if its smaller normal force keeps the contact; else the contact's
+        # minimum, with the thrust that needs (never the other root: on a floor it would turn
+        # the thrust into the ground)
+        fn = lo if lo >= f_req else f_req
     elif raise_thrust:
-        fn, u, raised = fn_min_u, u_min, True
+        fn = fn_min_u
     else:
-        fn, u = None, u18
-    if fn is not None and u <= u_max:
+        fn = None
+    if fn is not None:
         fx, fz = force(fn)
-        return ForceSolution(fx, fz, fn, math.hypot(fx, fz), raised, False, 0.0)
+        u = math.hypot(fx, fz)
+        if u <= u_max:
+            return ForceSolution(fx, fz, fn, u, u > u18 + 1e-9, False, 0.0)
+    else:
+        u = u18
     # saturate: keep the contact (F_n >= f_req, as little pressing as allowed), give x_r the rest
     u = min(u, u_max)
-    fn = max(f_req, n0)
+    fn = max(f_req, n0)  # the most x_r force the remaining thrust can give
     need, fz = force(fn)
     if abs(fz) > u:
         fz = math.copysign(u, fz)
     fx = math.copysign(math.sqrt(max(0.0, u * u - fz * fz)), need)
     if abs(fx) > abs(need):
         fx = need
-    return ForceSolution(fx, fz, n0 - fz, math.hypot(fx, fz), raised or u > u18, True,
+    return ForceSolution(fx, fz, n0 - fz, math.hypot(fx, fz), u > u18 + 1e-9, True,
                          abs(need) - abs(fx))
 
 
