@@ -199,6 +199,8 @@ class Contact:
         self.spin = [0.0, 0.0]
         # lateral stick displacement per (wheel, plane); None while not touching
         self._anchor: list[list[float | None]] = [[None] * len(planes) for _ in range(2)]
+        # the rim's stick displacement along the rolling direction: (plane index, metres)
+        self._rim: list[tuple[int, float] | None] = [None, None]
 
     @classmethod
     def from_profile(cls, profile: SimProfile, body: Truth,
@@ -322,6 +324,7 @@ class Contact:
                 if c.active and c.wheel == i and (best is None or c.fn > best.fn):
                     best = c
             if best is None:
+                self._rim[i] = None
                 continue
             t = best.t
             rb = self._body_moment(hub_lever[i], t, r00, r01, r02, r10, r11, r12, r20, r21, r22)
@@ -410,31 +413,36 @@ class Contact:
 
     def _roll(self, i: int, c: _Touch, v_hub: Vec3, rb: Vec3, mu_s: float) -> tuple[float, bool]:
         """Wheel i's rolling force on the chassis along c.t, and whether it skids; advances
-        its spin. Unknowns f (ground on rim, along t), the resistance torque tau and the new
-        spin W+:  I (W+ - W) / h = -r f + tau,  f = -c (v+ - r W+) with the hub speed
-        v+ = v + h w_b f (the row's own inverse mass), tau = -T sign(W+), |tau| <= T at rest."""
-        h, r, iw = self.h, self.r, self.iw
-        cx = self.prof.rolling_damping_ns_per_m
+        its spin. Unknowns: f (ground on rim, along t), the resistance torque tau, the new spin
+        W+. Wheel: I (W+ - W) / h = -r f + tau, tau = -T sign(W+) turning, |tau| <= T at rest.
+        Rim on ground: a stick spring-damper on the rim's slip s = v - r W, f = -(k x+ + c s+),
+        with the hub speed v+ = v + h w_b f (the row's own inverse mass)."""
+        prof, h, r, iw = self.prof, self.h, self.r, self.iw
+        kx = prof.rolling_stiffness_n_per_m
+        dx = h * kx + prof.rolling_damping_ns_per_m
         spin = self.spin[i]
         t = c.t
         v = v_hub[0] * t[0] + v_hub[1] * t[1] + v_hub[2] * t[2]
+        prev = self._rim[i]
+        xs = 0.0 if prev is None or prev[0] != c.plane else prev[1] + h * (v - r * spin)
         wb = self._w(t, rb, t, rb)
         big_t = self.truth.rolling_friction * c.fn * r
-        f = -cx * v / (1.0 + h * cx * wb)  # the wheel held still
+        f = -(kx * xs + dx * v) / (1.0 + h * dx * wb)  # the resistance holds the wheel: W+ = 0
         tau = r * f - iw * spin / h
-        if abs(tau) > big_t:  # the resistance cannot hold it: it turns, tau = -T sign(W+)
-            tau = big_t if tau > 0.0 else -big_t
-            f = -cx * (v - r * spin - r * h * tau / iw) / (1.0 + h * cx * (wb + r * r / iw))
+        if abs(tau) > big_t:  # it cannot: the wheel turns, tau = -T sign(W+)
+            tau = math.copysign(big_t, tau)
+            f = -(kx * xs + dx * (v - r * spin - r * h * tau / iw)) / (
+                1.0 + h * dx * (wb + r * r / iw))
         cap2 = (mu_s * c.fn) ** 2 - c.fl * c.fl
         cap = math.sqrt(cap2) if cap2 > 0.0 else 0.0
         skid = abs(f) > cap
         if skid:  # the rim slides on the plane: the force is the rest of the friction cone
-            f = cap if f > 0.0 else -cap
+            f = math.copysign(cap, f)
             b = iw * spin / h - r * f  # W+ = (h / I) (b + tau), tau opposing W+
-            tau = -b if abs(b) <= big_t else (-big_t if b > 0.0 else big_t)
+            tau = -b if abs(b) <= big_t else -math.copysign(big_t, b)
+            xs = -f / kx
+        self._rim[i] = (c.plane, xs)
         self.spin[i] = spin + h * (-r * f + tau) / iw
-        if abs(self.spin[i]) < 1e-12:
-            self.spin[i] = 0.0
         return f, skid
 
     # ------------------------------------------------------------------------------ tool tip

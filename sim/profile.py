@@ -158,6 +158,9 @@ class ContactProfile:
                                              "per wheel, stick spring along the axle")
     lateral_damping_ns_per_m: float = param(250.0, "N s/m", 0.0, 1e6,
                                             "per wheel, along the axle while sticking")
+    rolling_stiffness_n_per_m: float = param(
+        5.0e4, "N/m", 1e2, 1e8, "per wheel, stick spring of the rim along the rolling direction "
+        "(holds the wheel still where the rolling resistance stops it)")
     rolling_damping_ns_per_m: float = param(
         1.0e4, "N s/m", 1.0, 1e8, "per wheel, ties the rim speed to the hub speed (the no-slip "
         "rolling constraint, stiff: the wheel's spin is integrated implicitly)")
