@@ -61,8 +61,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from companion.config.params import VehicleModel
 from companion.config.schema import config, param
 from companion.dynamics.frames import Quat, Vec3, qrotate_inv
 from companion.dynamics.rolling import (
@@ -73,7 +73,10 @@ from companion.dynamics.rolling import (
     pose_on_surface,
     rolling_axes,
 )
-from companion.reference.trajectory import RefSample
+
+if TYPE_CHECKING:  # params.py imports this module for TerrestrialConfig: no import cycle
+    from companion.config.params import VehicleModel
+    from companion.reference.trajectory import RefSample
 
 
 @config
