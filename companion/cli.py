@@ -4,6 +4,8 @@
                   [--json]
     companion run --config FILE [--scenario NAME] [--set KEY=VALUE ...] [--log FILE]
                                        the live service (the systemd unit runs this)
+    companion replay LOG.mcap [--set KEY=VALUE ...]   the logged inputs through the pipeline
+                                       again: exact (bit for bit) or counterfactual
     companion preflight --config FILE  PX4's parameters that matter, and what to change
     companion check-config FILE        validate a companion config file (field, value, reason)
     companion params                   every parameter with its unit, bounds and meaning
@@ -43,6 +45,12 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--scenario", help="fly this scenario's mission (HIL dry run with sim serve)")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     r.add_argument("--log", type=Path, help="MCAP log (default: live.log_dir/flight-TIME.mcap)")
+
+    rp = sub.add_parser("replay", help="feed a log's inputs through the pipeline again")
+    rp.add_argument("log", type=Path)
+    rp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="counterfactual: change a parameter and see how the outputs move")
+    rp.add_argument("--json", action="store_true")
 
     pf = sub.add_parser("preflight", help="read PX4's parameters that matter, say what to change")
     pf.add_argument("--config", type=Path, required=True)
@@ -110,6 +118,42 @@ def _load_config(path: Path, overrides: list[str], scenario: str | None = None):
         raise ConfigError(e.problems, str(path)) from None
 
 
+def _replay(args) -> int:
+    import dataclasses
+
+    from companion.replay import replay
+
+    def progress(i: int, n: int) -> None:
+        if not args.json:
+            print(f"\r  tick {i}/{n}", end="", file=sys.stderr, flush=True)
+
+    rep = replay(args.log, args.overrides, progress=progress)
+    if not args.json:
+        print("\r", end="", file=sys.stderr, flush=True)
+    summary = {"ticks": rep.ticks, "outputs_compared": rep.outputs_compared,
+               "mismatches": rep.mismatches, "missing_inputs": rep.missing_inputs,
+               "exact": rep.exact, "replay_rtf": rep.replay_rtf,
+               "setpoint_angle_max_deg": rep.setpoint_angle_max_deg,
+               "thrust_diff_max": rep.thrust_diff_max,
+               "estimate_pos_diff_max_m": rep.estimate_pos_diff_max_m,
+               "first_difference": dataclasses.asdict(rep.first) if rep.first else None}
+    if args.json:
+        print(json.dumps(_finite(summary), default=str, sort_keys=True))
+    else:
+        print(f"{args.log}: {rep.ticks} ticks, {rep.outputs_compared} outputs compared, "
+              f"{rep.mismatches} differ, {rep.missing_inputs} inputs missing "
+              f"({rep.replay_rtf:.0f}x real time)")
+        if rep.first:
+            d = rep.first
+            print(f"  first difference: tick {d.tick} ({d.t_ns * 1e-9:.3f} s) {d.topic}.{d.field}"
+                  f": logged {d.logged!r}, replayed {d.replayed!r}")
+        if args.overrides:
+            print(f"  moved: setpoint attitude up to {rep.setpoint_angle_max_deg:.3f} deg, "
+                  f"thrust up to {rep.thrust_diff_max:.4f}, estimate up to "
+                  f"{rep.estimate_pos_diff_max_m * 1000:.2f} mm")
+    return 0 if rep.exact or args.overrides else 1
+
+
 def _preflight(args) -> int:
     import asyncio
 
@@ -170,8 +214,8 @@ def _finite(obj):
     return obj
 
 
-_COMMANDS = {"sim": _sim, "run": _run, "preflight": _preflight, "check-config": _check_config,
-             "params": _params, "scenarios": _scenarios}
+_COMMANDS = {"sim": _sim, "run": _run, "replay": _replay, "preflight": _preflight,
+             "check-config": _check_config, "params": _params, "scenarios": _scenarios}
 
 if __name__ == "__main__":
     sys.exit(main())
