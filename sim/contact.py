@@ -171,7 +171,8 @@ class _Touch:
     """One wheel touching one plane during a step: geometry and its two implicit rows."""
 
     __slots__ = ("wheel", "plane", "depth", "cp", "t", "en", "rn", "el", "rl",
-                 "vn", "vl", "u", "fn", "fl", "slip", "sign", "active")
+                 "vn", "vl", "an", "al", "vpn", "vpl", "u", "fn", "fl", "slip", "sign",
+                 "active")
 
 
 class Contact:
@@ -197,8 +198,9 @@ class Contact:
         self.r = prof.wheel_radius_m
         self.iw = prof.wheel_inertia_kgm2
         self.spin = [0.0, 0.0]
-        # lateral stick displacement per (wheel, plane); None while not touching
-        self._anchor: list[list[float | None]] = [[None] * len(planes) for _ in range(2)]
+        # per (wheel, plane) while touching: the lateral stick displacement, the rows' other
+        # accelerations (normal, lateral) and their predicted velocities; None while not
+        self._anchor: list[list[tuple | None]] = [[None] * len(planes) for _ in range(2)]
         # the rim's stick displacement along the rolling direction: (plane index, metres)
         self._rim: list[tuple[int, float] | None] = [None, None]
 
@@ -282,8 +284,15 @@ class Contact:
                 c.vl = lat[0] * vx + lat[1] * vy + lat[2] * vz + (
                     c.rl[0] * wx + c.rl[1] * wy + c.rl[2] * wz)
                 prev = anchors[j]
-                # the stick anchor moves with the position update x+ = x + h v+ of the vehicle
-                c.u = 0.0 if prev is None else prev + h * c.vl
+                if prev is None:
+                    c.u = c.an = c.al = 0.0
+                else:
+                    # the stick anchor moves with the vehicle's position update x+ = x + h v+;
+                    # what the last prediction missed is the acceleration by the other forces
+                    u, an, al, vpn, vpl = prev
+                    c.u = u + h * c.vl
+                    c.an = an + (c.vn - vpn) / h
+                    c.al = al + (c.vl - vpl) / h
                 c.slip, c.sign, c.active, c.fn, c.fl = False, 0.0, True, 0.0, 0.0
                 touches.append(c)
 
@@ -299,7 +308,8 @@ class Contact:
                 self._anchor[c.wheel][c.plane] = None
                 continue
             fn, fl = c.fn, c.fl
-            self._anchor[c.wheel][c.plane] = -fl / k_lat if c.slip else c.u
+            self._anchor[c.wheel][c.plane] = (-fl / k_lat if c.slip else c.u, c.an, c.al,
+                                              c.vpn, c.vpl)
             n, lat = c.en, c.el
             fx += n[0] * fn + lat[0] * fl
             fy += n[1] * fn + lat[1] * fl
@@ -388,25 +398,35 @@ class Contact:
                     ap[q] = h * d * wp[q]
                 ap[p] += 1.0
                 # normal row: gap x = -depth, velocity = vn; lateral: x = u, velocity = vl
-                b[p] = kn * c.depth - d * c.vn if normal else -(kl * c.u + d * c.vl)
+                if normal:
+                    b[p] = kn * c.depth - d * (c.vn + h * c.an)
+                else:
+                    b[p] = -(kl * c.u + d * (c.vl + h * c.al))
             f = _solve(a, b)
             changed = False
+            # slips first: a sticking row's trial force over its cap is not admissible, and
+            # its moment could lift another wheel that the sliding force would not
             for p in range(0, nr, 2):
                 c = rows[p][0]
                 c.fn, c.fl = f[p], f[p + 1]
-                if c.fn < 0.0:  # it would pull: the wheel leaves this plane
-                    c.active = False
+                if not c.slip and abs(c.fl) > mu * c.fn:
+                    c.slip, c.sign = True, (1.0 if c.fl > 0.0 else -1.0)
                     changed = True
             if changed:
                 continue
             for p in range(0, nr, 2):
                 c = rows[p][0]
-                if not c.slip and abs(c.fl) > mu * c.fn:
-                    c.slip, c.sign = True, (1.0 if c.fl > 0.0 else -1.0)
+                if c.fn < 0.0:  # it would pull: the wheel leaves this plane
+                    c.active = False
                     changed = True
             if not changed:
+                for p in range(0, nr, 2):  # the velocities this step will give, to learn from
+                    c, wn, wl = rows[p][0], w[p], w[p + 1]
+                    c.vpn = c.vn + h * (c.an + sum(wn[q] * f[q] for q in range(nr)))
+                    c.vpl = c.vl + h * (c.al + sum(wl[q] * f[q] for q in range(nr)))
                 return
         for c in touches:  # not settled in the passes: clip to the admissible set
+            c.vpn, c.vpl = c.vn + h * c.an, c.vl + h * c.al
             c.fn = max(c.fn, 0.0)
             cap = mu * c.fn
             c.fl = min(max(c.fl, -cap), cap)

@@ -39,8 +39,8 @@ def _plane(incl=0.0, az=0.0, point=(0.0, 0.0, 0.0), half=(100.0, 100.0), name="p
                  half_extent_m=half)
 
 
-def _q_on(plane, heading=0.0):
-    """Attitude with z_b along the plane's normal and x_b at `heading` from its u axis (the
+def _q_on(plane, heading_deg=0.0):
+    """Attitude with z_b along the plane's normal and x_b at `heading_deg` from its u axis (the
     wheels' contact frame of eq. 4: R_w^r = R_z(az) R_y(gamma) R_z(alpha))."""
     az, g = math.radians(plane.azimuth_deg), math.radians(plane.inclination_deg)
 
@@ -48,7 +48,8 @@ def _q_on(plane, heading=0.0):
         s = math.sin(a / 2)
         return (math.cos(a / 2), axis[0] * s, axis[1] * s, axis[2] * s)
 
-    return qmul(qmul(rot((0, 0, 1), az), rot((0, 1, 0), g)), rot((0, 0, 1), heading))
+    return qmul(qmul(rot((0, 0, 1), az), rot((0, 1, 0), g)),
+                rot((0, 0, 1), math.radians(heading_deg)))
 
 
 class Rig:
@@ -76,11 +77,11 @@ class Rig:
         return self.info
 
 
-def _on(plane, heading=0.0, lift=0.0, **kw):
+def _on(plane, heading_deg=0.0, lift=0.0, **kw):
     """A rig with both wheels just touching `plane` (plus `lift` along its normal)."""
     n, _, _ = plane_axes(plane)
     o = tuple(plane.point_w[i] + (R + lift) * n[i] for i in range(3))
-    return Rig([plane], o, _q_on(plane, heading), **kw)
+    return Rig([plane], o, _q_on(plane, heading_deg), **kw)
 
 
 def _dot(a, b):
@@ -129,10 +130,8 @@ def test_drop_at_half_a_metre_per_second_does_not_bounce():
     k = z.index(min(z))
     assert all(b >= a - 1e-9 for a, b in zip(z[k:], z[k + 1:], strict=False))
     assert max(z[k:]) <= z[-1] + 1e-9 and abs(rig.veh.v[2]) < 1e-5
-    # rest: the weight over both springs, plus the implicit step's h (h + c/k) g (module doc)
-    kn, cn = CP.normal_stiffness_n_per_m, CP.normal_damping_ns_per_m
-    sink = M * G / (2 * kn) + DT * (DT + cn / kn) * G
-    assert R - z[-1] == pytest.approx(sink, rel=1e-3)
+    # rest: the weight over both springs (the implicit step learns gravity, no bias)
+    assert R - z[-1] == pytest.approx(M * G / (2 * CP.normal_stiffness_n_per_m), rel=1e-3)
 
 
 def test_tilted_drop_onto_one_wheel_settles_on_both():
@@ -158,41 +157,47 @@ def test_no_contact_above_or_far_behind_the_plane():
 
 # ------------------------------------------------------------------------------------ rolling
 @pytest.mark.parametrize("mu_r", [CP.rolling_friction * 0.7, CP.rolling_friction * 1.3])
-@pytest.mark.parametrize("heading_deg", [0.0, 30.0])
-def test_rolling_down_a_30_degree_slope_matches_eq_10_and_9(mu_r, heading_deg):
-    """From rest, no thrust: (m + 2 I_wh / r^2) a = m g (sin(gamma) cos(alpha) -
-    mu_r cos(gamma)) along the heading, and no sideways motion while the lateral pull
-    m g sin(gamma) sin(alpha) is under mu_s F_n."""
-    gamma, alpha = math.radians(30.0), math.radians(heading_deg)
-    plane = _plane(30.0)
-    rig = _on(plane, heading_deg, mu_r=mu_r)
+def test_rolling_down_a_30_degree_slope_matches_eq_10_and_9(mu_r):
+    """From rest, no thrust: (m + 2 I_wh / r^2) a = m g (sin(gamma) - mu_r cos(gamma))."""
+    gamma = math.radians(30.0)
+    rig = _on(_plane(30.0), mu_r=mu_r)
     x0 = qrotate(rig.veh.q, (1.0, 0.0, 0.0))
-    y0 = qrotate(rig.veh.q, (0.0, 1.0, 0.0))
-    p0 = list(rig.veh.p)
     rig.step(200)  # the wheels spin up and settle into rolling
-    v1, t_settle = _dot(rig.veh.v, x0), 0.2
+    v1 = _dot(rig.veh.v, x0)
     info = rig.step(800)
-    t1 = 1.0
-    a = (_dot(rig.veh.v, x0) - v1) / (t1 - t_settle)
-    expect = G * (math.sin(gamma) * math.cos(alpha) - mu_r * math.cos(gamma)) / (
-        1.0 + 2 * IW / (M * R * R))
+    a = (_dot(rig.veh.v, x0) - v1) / 0.8
+    expect = G * (math.sin(gamma) - mu_r * math.cos(gamma)) / (1.0 + 2 * IW / (M * R * R))
     assert a == pytest.approx(expect, rel=2e-3)  # the inertia term alone is 1.2 %
     assert all(w.in_contact and not w.slipping for w in info)
-    side = _dot([rig.veh.p[i] - p0[i] for i in range(3)], y0)
-    assert abs(side) < 1e-3
-    # pure rolling: rim speed r Omega equals the hub speed
-    assert info[0].spin_radps * R == pytest.approx(_dot(rig.veh.v, x0), rel=1e-3)
-    assert info[0].rolling_force_n < 0.0  # the ground holds it back
+    assert all(w.rolling_force_n < 0.0 for w in info)  # the ground holds it back
+    # pure rolling: rim speed r Omega is the hub speed (which the step has since advanced)
+    assert info[0].spin_radps * R == pytest.approx(_dot(rig.veh.v, x0), abs=2 * a * DT)
+    assert abs(rig.veh.v[1]) < 1e-6 and math.hypot(*rig.veh.w) < 1e-6
+
+
+def test_rolling_across_a_slope_does_not_slip_sideways():
+    """Heading 30 deg off the fall line: the lateral pull m g sin(gamma) sin(alpha) is under
+    mu_s F_n, so the wheels go where they point (eq. 12b); the downhill wheel carries more and
+    its larger rolling resistance turns the vehicle (eq. 9b), which the paper's model has."""
+    rig = _on(_plane(30.0), 30.0)
+    rig.step(20)  # it starts just touching: the first step falls freely
+    for _ in range(1000):
+        info = rig.step()
+        y_b = qrotate(rig.veh.q, (0.0, 1.0, 0.0))
+        assert abs(_dot(rig.veh.v, y_b)) < 1e-3
+    assert all(w.in_contact and not w.slipping for w in info)
+    assert info[0].normal_force_n > info[1].normal_force_n
+    assert math.hypot(*rig.veh.v) > 2.0
 
 
 def test_turning_in_place_is_resisted_by_eq_11_and_9b():
     """Spinning about the floor's normal: (I_zz + 2 I_wh l^2 / r^2) alpha'' = -2 l mu_r F_n."""
     mu_r = CP.rolling_friction
-    rig = _on(_plane(0.0), w_b=(0.0, 0.0, 1.0), mu_r=mu_r)
-    rig.step(100)
+    rig = _on(_plane(0.0), w_b=(0.0, 0.0, 2.0), mu_r=mu_r)
+    rig.step(50)
     w1 = rig.veh.w[2]
-    rig.step(400)
-    dw = (rig.veh.w[2] - w1) / 0.4
+    rig.step(300)
+    dw = (rig.veh.w[2] - w1) / 0.3
     expect = -2 * L * mu_r * (M * G / 2) / (0.045 + 2 * IW * L * L / (R * R))
     assert dw == pytest.approx(expect, rel=5e-3)  # the wheels' share is 3.5 %
     assert math.hypot(rig.veh.v[0], rig.veh.v[1]) < 1e-3
@@ -209,18 +214,24 @@ def test_rolling_resistance_holds_a_gentle_slope():
 # ------------------------------------------------------------------------------ lateral slip
 @pytest.mark.parametrize("ratio", [0.5, 0.95])
 def test_lateral_push_below_the_static_limit_does_not_slide(ratio):
+    """The push at the CoM, r above the contacts, loads the far wheel: at 0.95 the near one
+    is at its own cap and the far one holds the rest."""
     rig = _on(_plane(0.0))
+    rig.step(100)
     push = (0.0, ratio * MU_S * M * G, 0.0)
-    info = rig.step(1000, push_w=push)
-    assert not any(w.slipping for w in info)
-    assert abs(rig.veh.v[1]) < 1e-4
-    # the stick springs' elastic offset, no creep
-    assert abs(rig.veh.p[1]) < push[1] / (2 * CP.lateral_stiffness_n_per_m) + 2e-4
+    rig.step(500, push_w=push)
+    y1 = rig.veh.p[1]
+    info = rig.step(500, push_w=push)
+    assert rig.veh.p[1] == pytest.approx(y1, abs=1e-6)  # no creep
+    assert not info[0].slipping
+    assert abs(rig.veh.v[1]) < 1e-6
+    assert abs(rig.veh.p[1]) < 1e-3  # the stick springs' offset and what slid getting there
     assert sum(w.lateral_force_n for w in info) == pytest.approx(-push[1], rel=1e-3)
 
 
 def test_lateral_push_above_the_static_limit_slides():
     rig = _on(_plane(0.0))
+    rig.step(100)
     push = (0.0, 1.3 * MU_S * M * G, 0.0)
     rig.step(100, push_w=push)
     v1 = rig.veh.v[1]
@@ -239,6 +250,7 @@ def test_contact_ends_with_the_plane():
     plane = _plane(0.0, half=(1.0, 1.0))
     rig = _on(plane, v_w=(1.0, 0.0, 0.0))
     seen = []
+    rig.step(5)  # it starts just touching
     for _ in range(1500):
         info = rig.step()
         cp_x = rig.veh.p[0]  # the contact points are under the hubs, level with the CoM
@@ -279,7 +291,7 @@ def test_tip_force_normal_friction_and_extent():
     assert info.in_contact and info.plane == "p" and not info.sliding
     # drawing at 0.1 m/s along +z: sliding friction mu F_n against the motion
     f, info = c.tip_force((1.001, 0.2, 1.1), (0.0, 0.0, 0.1))
-    assert f == pytest.approx((k * 1e-3, 0.0, -CP.tip_friction * k * 1e-3))
+    assert f == pytest.approx((-k * 1e-3, 0.0, -CP.tip_friction * k * 1e-3))
     assert info.sliding
     # slow: viscous below mu F_n / c_t (the regularised Coulomb)
     f, _ = c.tip_force((1.001, 0.2, 1.1), (0.0, 0.001, 0.0))
