@@ -21,12 +21,13 @@ Per wheel and plane (paper section III-B, eq. 9-12):
   capped by the Coulomb limit mu_s F_n (eq. 12b: no lateral slip while |F_lat| <= mu_s |F_n|);
   at the cap the anchor follows the wheel, so it slides with friction mu_s F_n.
 - Rolling (along t): each wheel's absolute spin Omega about its axle is a state with inertia
-  I_wh. The ground pulls the rim toward the hub speed (slip s = v_hub.t - r Omega, stiff damper)
-  and the rolling resistance torque mu_r F_n r opposes the spin (eq. 9a, Coulomb, with stiction
-  at rest). In steady rolling the ground force on the vehicle is thus -(I_wh / r^2) vdot -
-  mu_r F_n per wheel: eq. 10 and 9a; turning about the normal, the two wheels at +-l give eq. 11
-  and 9b by themselves. The wheel's gyroscopic torque (I_wh Omega x omega, ~1e-3 N m) is left
-  out, and the bearing is frictionless (a lifted wheel keeps spinning).
+  I_wh. The ground holds the rim to the hub speed (slip s = v_hub.t - r Omega: a stiff stick
+  spring-damper, capped by what the friction cone leaves) and the rolling resistance torque
+  mu_r F_n r opposes the spin (eq. 9a, Coulomb, with stiction at rest). In steady rolling the
+  ground force on the vehicle is thus -(I_wh / r^2) vdot - mu_r F_n per wheel: eq. 10 and 9a;
+  turning about the normal, the two wheels at +-l give eq. 11 and 9b by themselves. The
+  wheel's gyroscopic torque (I_wh Omega x omega, ~1e-3 N m) is left out, and the bearing is
+  frictionless (a lifted wheel keeps spinning).
 The normal and lateral forces act at the contact point; the rolling force acts at the hub,
 since its moment about the axle goes into the wheel's spin, not into the chassis.
 
@@ -34,22 +35,26 @@ Integration. A 1 mm contact under 2.2 kg is a ~300 rad/s mode, and the chassis' 
 inertia (0.025 kg m^2 at the wheels' 0.24 m) puts the antisymmetric one at ~700 rad/s:
 critically damped, both are unstable with the vehicle's explicit 1 kHz step (h k + 2 c exceeds
 4 m / h for the roll mode). So the normal and lateral forces of all touching wheels are solved
-together, linearly implicit: f = -(K x+ + C v+), x+ = x + h v+, v+ = v + h W f, with W the
-contact-space inverse mass of the chassis (its truth mass and inertia), i.e.
-(1 + h D W) f = -(K x + D v), D = h K + C. This is implicit Euler in the contact coordinates: it
-is stable for any stiffness, and a critically damped or overdamped mode maps to real
-eigenvalues in (0, 1), so no bounce. Never pulling and the friction cap are an active set: a
-normal row that would pull is dropped, a lateral row over its cap is replaced by
-f_lat = +-mu_s f_n, and the system is solved again. The other forces on the vehicle (thrust,
-gravity, arm) are not known here and stay explicit; they only shift the static penetration by
-h (h + c/k) times the row's acceleration (0.08 mm under gravity). The rolling rows are solved per
-wheel afterwards (their stiffness is almost all in the wheel's tiny inertia, I/r^2 = 0.014 kg).
+together, linearly implicit: f = -(K x+ + C v+), x+ = x + h v+, v+ = v + h (a + W f), with W
+the contact-space inverse mass of the chassis (its truth mass and inertia) and a the rows'
+acceleration by everything else, i.e. (1 + h D W) f = -(K x + D (v + h a)), D = h K + C.
+This is implicit Euler in the contact coordinates: stable for any stiffness, and a critically
+damped or overdamped mode maps to real eigenvalues in (0, 1), so no bounce. Never pulling and
+the friction cap are an active set: a lateral row over its cap is replaced by
+f_lat = +-mu_s f_n, a normal row that would pull is dropped, and the system is solved again.
+The other forces (thrust, gravity, arm) are not known here: each row learns their acceleration
+from what its last prediction missed (a += (v - v+_predicted) / h), so the static penetration
+is F/k exactly and a sticking wheel does not creep under a steady push. The rolling rows are
+solved per wheel afterwards, against the row's own inverse mass (their stiffness is almost all
+in the wheel's tiny inertia, I/r^2 = 0.014 kg).
 
 Numbers (defaults, per wheel): k = 1e5 N/m, c = 750 N s/m. Static on the floor: 11.8 N per
-wheel, 0.2 mm. Vertical mode: zeta = c / sqrt(2 k m) = 1.0 at m = 2.8 kg (1.13 at 2.22 kg), so a
-0.5 m/s drop sinks the wheels by at most ~0.6 mm plus the static and never rebounds. The tip
-(pen) is a separate explicit spring-damper (its effective mass is >= 0.2 kg at the arm's reach)
-with regularised Coulomb friction; the caller turns its force into the arm's tip wrench.
+wheel, 0.12 mm; 50 N pressing one wheel, 0.5 mm. Vertical mode: zeta = c / sqrt(2 k m) = 1.0
+at m = 2.8 kg (1.13 at 2.22 kg), so a 0.5 m/s drop sinks the wheels 0.65 mm at most and creeps
+back to rest without overshoot (tests/sim/test_contact.py). Cost: ~65 us a step with both
+wheels down, ~6 us in the air (pure Python). The tip (pen) is a separate explicit
+spring-damper (its effective mass is >= 0.2 kg at the arm's reach: k h^2 + 2 c h < 4 m) with
+regularised Coulomb friction; the caller turns its force into the arm's tip wrench.
 """
 
 from __future__ import annotations
@@ -144,7 +149,10 @@ def _solve(a: list[list[float]], b: list[float]) -> list[float]:
     """Gaussian elimination with partial pivoting, in place (n <= 8 here)."""
     n = len(b)
     for i in range(n):
-        piv = max(range(i, n), key=lambda r: abs(a[r][i]))
+        piv, big = i, abs(a[i][i])
+        for r in range(i + 1, n):
+            if abs(a[r][i]) > big:
+                piv, big = r, abs(a[r][i])
         if piv != i:
             a[i], a[piv] = a[piv], a[i]
             b[i], b[piv] = b[piv], b[i]
@@ -370,22 +378,31 @@ class Contact:
         kl, cl = prof.lateral_stiffness_n_per_m, prof.lateral_damping_ns_per_m
         dn, dl = h * kn + cn, h * kl + cl
         mu = self.truth.static_friction
+        im, iix, iiy, iiz = 1.0 / self.m, 1.0 / self.ix, 1.0 / self.iy, 1.0 / self.iz
+        every = []  # (touch, is_normal, e, rho) of every touch, and W over all of them once
+        for c in touches:
+            every.append((c, True, c.en, c.rn))
+            every.append((c, False, c.el, c.rl))
+        n_all = len(every)
+        w_all = [[0.0] * n_all for _ in range(n_all)]
+        for p in range(n_all):
+            e1, r1 = every[p][2], every[p][3]
+            e1x, e1y, e1z = e1[0] * im, e1[1] * im, e1[2] * im
+            r1x, r1y, r1z = r1[0] * iix, r1[1] * iiy, r1[2] * iiz
+            wp = w_all[p]
+            for q in range(p, n_all):
+                e2, r2 = every[q][2], every[q][3]
+                wp[q] = w_all[q][p] = (e1x * e2[0] + e1y * e2[1] + e1z * e2[2]
+                                       + r1x * r2[0] + r1y * r2[1] + r1z * r2[2])
         for _ in range(_MAX_ACTIVE_SET_PASSES):
-            act = [c for c in touches if c.active]
-            if not act:
+            idx = [p for p in range(n_all) if every[p][0].active]
+            if not idx:
                 return
-            rows = []  # (touch, is_normal, e, rho)
-            for c in act:
-                rows.append((c, True, c.en, c.rn))
-                rows.append((c, False, c.el, c.rl))
+            rows = [every[p] for p in idx]
             nr = len(rows)
             a = [[0.0] * nr for _ in range(nr)]
             b = [0.0] * nr
-            w = [[0.0] * nr for _ in range(nr)]
-            for p in range(nr):
-                ep, rp = rows[p][2], rows[p][3]
-                for q in range(p, nr):
-                    w[p][q] = w[q][p] = self._w(ep, rp, rows[q][2], rows[q][3])
+            w = [[w_all[p][q] for q in idx] for p in idx]
             for p, (c, normal, _, _) in enumerate(rows):
                 ap = a[p]
                 if not normal and c.slip:  # f_lat - sign mu f_n = 0
@@ -422,8 +439,12 @@ class Contact:
             if not changed:
                 for p in range(0, nr, 2):  # the velocities this step will give, to learn from
                     c, wn, wl = rows[p][0], w[p], w[p + 1]
-                    c.vpn = c.vn + h * (c.an + sum(wn[q] * f[q] for q in range(nr)))
-                    c.vpl = c.vl + h * (c.al + sum(wl[q] * f[q] for q in range(nr)))
+                    sn = sl = 0.0
+                    for q in range(nr):
+                        sn += wn[q] * f[q]
+                        sl += wl[q] * f[q]
+                    c.vpn = c.vn + h * (c.an + sn)
+                    c.vpl = c.vl + h * (c.al + sl)
                 return
         for c in touches:  # not settled in the passes: clip to the admissible set
             c.vpn, c.vpl = c.vn + h * c.an, c.vl + h * c.al

@@ -243,6 +243,27 @@ def test_lateral_push_above_the_static_limit_slides():
         -MU_S * sum(w.normal_force_n for w in info), rel=1e-6)
 
 
+@pytest.mark.parametrize("press_n, holds", [(45.0, True), (30.0, False)])
+def test_on_a_wall_sideways_friction_alone_carries_the_weight_if_pressed_enough(press_n, holds):
+    """90 deg wall, axle along the fall line: the weight is all lateral, mu_s F_n = 27 N
+    holds 21.8 N, 18 N does not."""
+    wall = _plane(90.0, 180.0, point=(1.0, 0.0, 1.0))
+    n, _, _ = plane_axes(wall)
+    press = tuple(-press_n * x for x in n)
+    rig = _on(wall, 90.0)
+    rig.step(50, push_w=press)
+    z1, vz1 = rig.veh.p[2], rig.veh.v[2]
+    info = rig.step(500, push_w=press)
+    assert sum(w.normal_force_n for w in info) == pytest.approx(press_n, rel=1e-3)
+    if holds:
+        assert not any(w.slipping for w in info)
+        assert abs(rig.veh.p[2] - z1) < 1e-5
+    else:
+        assert all(w.slipping for w in info)
+        a = G - MU_S * press_n / M  # it slides down with kinetic friction mu_s F_n
+        assert (vz1 - rig.veh.v[2]) / 0.5 == pytest.approx(a, rel=1e-2)
+
+
 # ------------------------------------------------------------------------------------ extent
 def test_contact_ends_with_the_plane():
     """A floor 1 m long in u: rolling off its end the wheels lose contact and the vehicle
