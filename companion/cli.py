@@ -6,6 +6,7 @@
                                        the live service (the systemd unit runs this)
     companion replay LOG.mcap [--set KEY=VALUE ...]   the logged inputs through the pipeline
                                        again: exact (bit for bit) or counterfactual
+    companion log recover SRC [DST]    a log cut short by a crash, made whole again
     companion preflight --config FILE  PX4's parameters that matter, and what to change
     companion check-config FILE        validate a companion config file (field, value, reason)
     companion params                   every parameter with its unit, bounds and meaning
@@ -51,6 +52,12 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="counterfactual: change a parameter and see how the outputs move")
     rp.add_argument("--json", action="store_true")
+
+    lg = sub.add_parser("log", help="log tools")
+    lsub = lg.add_subparsers(dest="log_cmd", required=True)
+    rc = lsub.add_parser("recover", help="rewrite a log cut short (a kill -9) into a valid one")
+    rc.add_argument("src", type=Path)
+    rc.add_argument("dst", type=Path, nargs="?", help="default: SRC with .recovered.mcap")
 
     pf = sub.add_parser("preflight", help="read PX4's parameters that matter, say what to change")
     pf.add_argument("--config", type=Path, required=True)
@@ -154,6 +161,15 @@ def _replay(args) -> int:
     return 0 if rep.exact or args.overrides else 1
 
 
+def _log(args) -> int:
+    from companion.logging.reader import recover
+
+    dst = args.dst or args.src.with_suffix(".recovered.mcap")
+    res = recover(args.src, dst)
+    print(f"{args.src} -> {dst}: {res}")
+    return 0
+
+
 def _preflight(args) -> int:
     import asyncio
 
@@ -214,7 +230,7 @@ def _finite(obj):
     return obj
 
 
-_COMMANDS = {"sim": _sim, "run": _run, "replay": _replay, "preflight": _preflight,
+_COMMANDS = {"sim": _sim, "run": _run, "replay": _replay, "log": _log, "preflight": _preflight,
              "check-config": _check_config, "params": _params, "scenarios": _scenarios}
 
 if __name__ == "__main__":

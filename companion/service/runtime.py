@@ -35,6 +35,7 @@ from companion.core.pipeline import Pipeline
 from companion.logging.writer import McapLog
 from companion.modes import manager as modes
 from companion.msgs import Header, InputMsg, MocapPose, ModeRequest, Outputs
+from companion.service.systemd import Notifier
 
 log = logging.getLogger("companion.service")
 
@@ -69,6 +70,7 @@ class Service:
         meta.setdefault("config", json.dumps(to_dict(cfg), sort_keys=True))
         self.log = McapLog(self.log_path, meta, cfg.log, backend="process")
         self.stop = asyncio.Event()
+        self.systemd = Notifier()
         self.ticks = 0
         self.overruns = 0
         self.last_out: Outputs | None = None
@@ -97,6 +99,9 @@ class Service:
         period = self.cfg.tick_period_ns
         now = self.clock.now_ns
         nxt = now()
+        wd = self.systemd.watchdog_period_s
+        wd_ns = None if wd is None else round(wd * 1e9)
+        wd_next = nxt
         while True:
             t = now()
             if t < nxt:
@@ -114,6 +119,9 @@ class Service:
                 if poses:
                     self.mocap_to_setpoint_ns.append(sent - poses[-1].header.recv_ns)
             self.ticks += 1
+            if wd_ns is not None and sent >= wd_next:  # fed by the loop: a stall starves it
+                self.systemd.watchdog()
+                wd_next = sent + wd_ns
             nxt += period
             if now() > nxt + period:  # a whole period late: count it, do not burst
                 self.overruns += 1
@@ -192,6 +200,7 @@ class Service:
         if self.servo is not None:
             readers.append(asyncio.create_task(self.servo.run(self._put), name="servo"))
         ticker = asyncio.create_task(self._tick_loop(), name="tick")
+        self.systemd.ready(f"flying {len(self.cfg.mission)} tasks; log {self.log_path}")
         code = 0
         try:
             flight = asyncio.create_task(self._fly(), name="flight")
@@ -207,6 +216,7 @@ class Service:
                 code = 0 if exc is None else 1
                 log.warning("flight %s", self.result)
             stopper.cancel()
+            self.systemd.stopping(self.result)
             await asyncio.wait_for(self._land(), self.cfg.live.shutdown_grace_s)
         except TimeoutError:
             log.error("shutdown grace period of %.0f s exceeded", self.cfg.live.shutdown_grace_s)

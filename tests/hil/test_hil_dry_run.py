@@ -7,9 +7,12 @@ mission and seed (plus 1 mm, the lockstep error's seed-to-seed spread, since rea
 differs from run to run).
 """
 
+import contextlib
+import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -50,14 +53,29 @@ def test_hil_dry_run_flies_like_lockstep(tmp_path):
             assert sim.poll() is None, sim.stdout.read()
             assert time.monotonic() < deadline, "sim serve did not come up"
             time.sleep(0.1)
+        notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)  # as systemd listens
+        notify.bind(str(tmp_path / "notify"))
+        notify.settimeout(0.2)
+        notes = []
+
+        def listen():
+            while not done.is_set():
+                with contextlib.suppress(TimeoutError):
+                    notes.append(notify.recv(512).decode())
+
+        done = threading.Event()
+        listener = threading.Thread(target=listen, daemon=True)
+        listener.start()
+        env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify"), WATCHDOG_USEC="1000000")
         svc = subprocess.run(
             [sys.executable, "-m", "companion.cli", "run", "--config", "configs/hil.yaml",
              "--set", MISSION, "--set", f"live.px4.url=udpin:127.0.0.1:{px4}",
              "--set", f"live.mocap.command_port={cmd}", "--set", f"live.mocap.data_port={data}",
              "--set", f"live.servo.port={link}", "--set", "live.land_wait_s=0.5",
              "--log", str(log)],
-            capture_output=True, text=True, timeout=120)
+            capture_output=True, text=True, timeout=120, env=env)
     finally:
+        done.set()
         sim.terminate()
         out, _ = sim.communicate(timeout=30)
     text = svc.stdout + svc.stderr
@@ -66,6 +84,10 @@ def test_hil_dry_run_flies_like_lockstep(tmp_path):
                  "mission done", "mission complete"):
         assert step in text, f"missing {step!r} in the service log:\n{text}"
     assert truth.exists(), out
+    listener.join(2)
+    assert notes[0].startswith("READY=1")
+    assert notes.count("WATCHDOG=1") >= 10  # fed by the tick loop, every 0.5 s of the flight
+    assert any(n.startswith("STOPPING=1") for n in notes)  # the landing keeps feeding it
     # scored from 3 s into the mission, as the lockstep scenario (thrust and bias convergence)
     hil = hil_track_error(log, truth, from_s=3.0)
     lock = run_sim("waypoint-box", 3, [MISSION],).metrics
