@@ -23,6 +23,7 @@ from companion.core.pipeline import Pipeline
 from companion.dynamics.frames import rotmat
 from companion.msgs import Outputs
 from sim.arm import SimArm
+from sim.contact import Contact
 from sim.fcu import Fcu
 from sim.noise import Normals, Uniforms
 from sim.scenario import Scenario
@@ -76,8 +77,8 @@ class LockstepSim:
         self.log = log
         prof = scenario.profile
         ss = np.random.SeedSequence(seed)
-        r_truth, r_veh, r_imu, r_att, r_mocap, r_link, r_fcu, r_arm = (
-            np.random.default_rng(s) for s in ss.spawn(8))
+        r_truth, r_veh, r_imu, r_att, r_mocap, r_link, r_fcu, r_arm, r_contact = (
+            np.random.default_rng(s) for s in ss.spawn(9))
         self.truth = draw_truth(prof, r_truth)
         comp = scenario.companion
         g = prof.vehicle.gravity_mps2
@@ -85,6 +86,7 @@ class LockstepSim:
                           vehicle_com_b=self.truth.com_b)
         self.arm.attach_payload(comp.arm.payload_kg)  # what the gripper holds at start
         self.objects = [Grasp(o) for o in prof.objects]
+        self.contact = Contact.from_profile(prof, self.truth, r_contact)  # wheels on the planes
         ac = comp.arm_control
         self._grip_open, self._grip_closed = ac.gripper_open, ac.gripper_closed
         st = scenario.header.start
@@ -117,6 +119,8 @@ class LockstepSim:
         # 250 Hz, is ample: a quarter of the cost at the physics rate
         arm_every = max(1, round(prof.physics_hz / ARM_HZ))
         arm_dt = arm_every * dt
+        contact, has_planes = self.contact, bool(prof.planes)
+        arm_f, arm_t = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         pipe, box, log, link = self.pipeline, self.mailbox, self.log, self.link
         fnoise, fsig = self._fcu_noise, self._fcu_sigma
         # sensor phases: IMU and attitude half a step after the tick grid, like a free-running FCU
@@ -182,9 +186,14 @@ class LockstepSim:
                 fcu.update(t * 1e-9, att.q_est(veh), gyro)
                 next_fcu += fcu_period
             if k % arm_every == 0:
-                veh.ext_force_w, veh.ext_torque_b = arm.step_q(arm_dt, veh.q, veh.w,
-                                                               veh.domega_b,
-                                                               veh.specific_force_b)
+                arm_f, arm_t = arm.step_q(arm_dt, veh.q, veh.w, veh.domega_b,
+                                          veh.specific_force_b)
+            if has_planes:
+                cf, ct, _wheels = contact.step_forces(veh.p, veh.v, veh.q, veh.w)
+                veh.ext_force_w = (arm_f[0] + cf[0], arm_f[1] + cf[1], arm_f[2] + cf[2])
+                veh.ext_torque_b = (arm_t[0] + ct[0], arm_t[1] + ct[1], arm_t[2] + ct[2])
+            else:
+                veh.ext_force_w, veh.ext_torque_b = arm_f, arm_t
             veh.step(dt, fcu.u)
         wall = time.perf_counter() - wall0
         occl = [(a * 1e-9, b * 1e-9) for a, b in mocap.occlusions]
