@@ -34,7 +34,7 @@ from filterpy.kalman import ExtendedKalmanFilter  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from companion.config.params import EkfConfig  # noqa: E402
-from companion.estimation import quat  # noqa: E402
+from companion.dynamics import frames as quat  # noqa: E402
 from companion.estimation.ekf import Ekf, ErrorStateKF  # noqa: E402
 from companion.msgs import Header, ImuSample, MocapPose  # noqa: E402
 
@@ -44,8 +44,8 @@ IMU_NS = 4_000_000
 
 def stream(seconds: float, seed: int = 0, imu_latency_ns: int = 2_000_000):
     rng = np.random.default_rng(seed)
-    q = quat.exp((0.02, -0.01, 0.3))
-    f0 = np.array(quat.rotate(quat.conj(q), (0.0, 0.0, G)))
+    q = quat.qexp(*(0.02, -0.01, 0.3))
+    f0 = np.array(quat.qrotate(quat.qconj(q), (0.0, 0.0, G)))
     ev = []
     for k in range(1, int(seconds * 250)):
         t = k * IMU_NS
@@ -61,7 +61,7 @@ def stream(seconds: float, seed: int = 0, imu_latency_ns: int = 2_000_000):
         ev.append((arrive, 1, MocapPose(
             header=Header(stamp_ns=t, recv_ns=arrive, seq=k, source="mocap"), body_id=1,
             p_w=tuple((np.array((0.1, 0.2, 1.0)) + rng.normal(0, 2e-4, 3)).tolist()),
-            q_wb=quat.mul(q, quat.exp(rng.normal(0, 0.00175, 3))), valid=True)))
+            q_wb=quat.qmul(q, quat.qexp(*rng.normal(0, 0.00175, 3))), valid=True)))
     ev.sort(key=lambda e: (e[0], e[1]))
     return ev
 

@@ -29,6 +29,11 @@ def qconj(q: Quat) -> Quat:
     return (q[0], -q[1], -q[2], -q[3])
 
 
+def qnorm(q: Quat) -> float:
+    w, x, y, z = q
+    return math.sqrt(w * w + x * x + y * y + z * z)
+
+
 def qnormalize(q: Quat) -> Quat:
     w, x, y, z = q
     n = math.sqrt(w * w + x * x + y * y + z * z)
@@ -36,8 +41,12 @@ def qnormalize(q: Quat) -> Quat:
 
 
 def qcanonical(q: Quat) -> Quat:
-    """The representative with w >= 0 (q and -q are the same rotation)."""
-    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+    """The representative with w >= 0 (q and -q are the same rotation); at w = 0 the first
+    non-zero of x, y, z is made positive so the choice is still unique."""
+    w, x, y, z = q
+    if w < 0.0 or (w == 0.0 and (x < 0.0 or (x == 0.0 and (y < 0.0 or (y == 0.0 and z < 0.0))))):
+        return (-w, -x, -y, -z)
+    return (w, x, y, z)
 
 
 def qrotate(q: Quat, v: Vec3) -> Vec3:
@@ -77,9 +86,20 @@ def qlog(q: Quat) -> Vec3:
 
 
 def qangle(a: Quat, b: Quat) -> float:
-    """Angle of the rotation between a and b, in [0, pi]."""
+    """Angle of the rotation between a and b, in [0, pi]; antipodal-safe, any norms."""
     d = abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
-    return 2.0 * math.acos(min(1.0, d))
+    return 2.0 * math.acos(min(1.0, d / (qnorm(a) * qnorm(b))))
+
+
+def qfrom_euler_zyx(yaw: float, pitch: float, roll: float) -> Quat:
+    """q = Rz(yaw) Ry(pitch) Rx(roll), angles in rad."""
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    return (cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
 
 
 def qfrom_rotmat(m: Mat3) -> Quat:

@@ -23,7 +23,17 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from companion.config.params import EkfConfig
-from companion.estimation import quat
+from companion.dynamics.frames import (
+    qcanonical,
+    qconj,
+    qexp,
+    qlog,
+    qmul,
+    qnorm,
+    qnormalize,
+    qrotate,
+    rotmat,
+)
 from companion.msgs import Header, ImuSample, MocapPose, StateEstimate
 
 # error-state layout
@@ -108,7 +118,7 @@ class ErrorStateKF(ExtendedKalmanFilter):
         px, py, pz, vx, vy, vz, qw, qx, qy, qz, bgx, bgy, bgz, bax, bay, baz = n
         wx, wy, wz = (gx - bgx) * dt, (gy - bgy) * dt, (gz - bgz) * dt  # rotation increment
         ax, ay, az = fx - bax, fy - bay, fz - baz
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat.to_rotmat((qw, qx, qy, qz))
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotmat((qw, qx, qy, qz))
         awx = r00 * ax + r01 * ay + r02 * az
         awy = r10 * ax + r11 * ay + r12 * az
         awz = r20 * ax + r21 * ay + r22 * az - self.g
@@ -119,7 +129,7 @@ class ErrorStateKF(ExtendedKalmanFilter):
         n[3] = vx + awx * dt
         n[4] = vy + awy * dt
         n[5] = vz + awz * dt
-        n[6:10] = quat.normalize(quat.mul((qw, qx, qy, qz), quat.exp((wx, wy, wz))))
+        n[6:10] = qnormalize(qmul((qw, qx, qy, qz), qexp(wx, wy, wz)))
         # F = I + Fc dt: dv/dθ = -R[a]x dt, dv/db_a = -R dt, dθ/dθ = I - [ω dt]x, dθ/db_g = -I dt
         self._Fv[_F_IDX] = (
             dt, dt, dt,
@@ -235,7 +245,7 @@ class Ekf:
         if not self._valid(msg):
             self.counters.invalid += 1
             return False
-        q_m = quat.canonical(quat.normalize(msg.q_wb))
+        q_m = qcanonical(qnormalize(msg.q_wb))
         p_m = msg.p_w
         stamp = msg.header.stamp_ns
         if not self._initialised:
@@ -329,17 +339,17 @@ class Ekf:
         g, f = self._gyro, self._accel
         w = (g[0] - bg[0], g[1] - bg[1], g[2] - bg[2])
         q = tuple(n[6:10])
-        aw = quat.rotate(q, (f[0] - ba[0], f[1] - ba[1], f[2] - ba[2]))
+        aw = qrotate(q, (f[0] - ba[0], f[1] - ba[1], f[2] - ba[2]))
         aw = (aw[0], aw[1], aw[2] - self.kf.g)
         h = 0.5 * dt * dt
         p = tuple(n[i] + n[i + 3] * dt + aw[i] * h for i in range(3))
         v = tuple(n[i + 3] + aw[i] * dt for i in range(3))
         if dt > 0.0:
-            q = quat.normalize(quat.mul(q, quat.exp((w[0] * dt, w[1] * dt, w[2] * dt))))
+            q = qnormalize(qmul(q, qexp(w[0] * dt, w[1] * dt, w[2] * dt)))
         imu_fresh = t_ns - self._t_ns <= self._max_extrap_ns
         age = (t_ns - self._last_accept_ns) * 1e-9 if self._last_accept_ns is not None else math.inf
         return StateEstimate(
-            header=stamp, p_w=p, v_w=v, q_wb=quat.canonical(q), omega_b=w,
+            header=stamp, p_w=p, v_w=v, q_wb=qcanonical(q), omega_b=w,
             bias_gyro_b=tuple(bg), bias_accel_b=tuple(ba), pos_std_m=self.pos_std_m(),
             healthy=imu_fresh and self._healthy_at(t_ns), mocap_age_s=age)
 
@@ -354,7 +364,7 @@ class Ekf:
             return False
         if not (_finite3(msg.p_w) and all(math.isfinite(c) for c in msg.q_wb)):
             return False
-        return abs(quat.norm(msg.q_wb) - 1.0) < 0.01  # a corrupt pose, not a rotation
+        return abs(qnorm(msg.q_wb) - 1.0) < 0.01  # a corrupt pose, not a rotation
 
     def _initialise(self, t_m: int, p_m, q_m) -> None:
         kf = self.kf
@@ -391,7 +401,7 @@ class Ekf:
         kf = self.kf
         n = kf.nom
         q = (n[6], n[7], n[8], n[9])
-        r = quat.log(quat.mul(quat.conj(q), q_m))  # antipodal-safe: the shortest rotation
+        r = qlog(qmul(qconj(q), q_m))  # antipodal-safe: the shortest rotation
         y = (p_m[0] - n[0], p_m[1] - n[1], p_m[2] - n[2], r[0], r[1], r[2])
         d = kf.P.diagonal()
         # PX4-style test ratio per axis: innov² / (gate² · innov_var); any > 1 rejects
@@ -412,7 +422,7 @@ class Ekf:
         n = kf.nom
         for i in range(6):
             n[i] += dx[i]
-        n[6:10] = quat.normalize(quat.mul((n[6], n[7], n[8], n[9]), quat.exp(dx[6:9])))
+        n[6:10] = qnormalize(qmul((n[6], n[7], n[8], n[9]), qexp(*dx[6:9])))
         for i in range(6):
             n[10 + i] += dx[9 + i]
         kf.x[:] = 0.0

@@ -17,7 +17,7 @@ import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
 from companion.config.params import EkfConfig
-from companion.estimation import quat
+from companion.dynamics import frames as quat
 from companion.estimation.ekf import Ekf, ErrorStateKF
 from companion.msgs import Header, ImuSample, MocapPose
 
@@ -67,7 +67,7 @@ def truth(traj: Traj, t: np.ndarray):
     p, v, a = (np.stack(k, axis=1) for k in zip(*(traj.eval(t, i) for i in range(3)),
                                                  strict=True))
     (yaw, yd, _), (pit, pd, _), (rol, rd, _) = (traj.eval(t, i) for i in (3, 4, 5))
-    q = np.array([quat.from_euler_zyx(*e) for e in zip(yaw, pit, rol, strict=True)])
+    q = np.array([quat.qfrom_euler_zyx(*e) for e in zip(yaw, pit, rol, strict=True)])
     # body rates of Z-Y-X Euler angles
     w = np.stack([rd - yd * np.sin(pit),
                   pd * np.cos(rol) + yd * np.cos(pit) * np.sin(rol),
@@ -99,7 +99,7 @@ def make_events(s: Sensors):
         rng.normal(0, ACCEL_RW * math.sqrt(IMU_NS * 1e-9), (len(ts), 3)), axis=0)
     events = []
     for k, tk in enumerate(t_imu):
-        r = np.reshape(quat.to_rotmat(q[k]), (3, 3))
+        r = np.array(quat.rotmat(q[k]))
         f = r.T @ (a[k] + (0.0, 0.0, G)) + ba[k] + rng.normal(0, ACCEL_SIGMA, 3)
         g = w[k] + bg[k] + rng.normal(0, GYRO_SIGMA, 3)
         arrive = int(tk + 2e6 + rng.uniform(-1e6, 1e6))
@@ -114,7 +114,7 @@ def make_events(s: Sensors):
         if lost or any(a0 <= t < a0 + d for a0, d in s.occlusions):
             continue
         p = pm[k] + rng.normal(0, MOCAP_POS_SIGMA, 3)
-        qk = quat.mul(qm[k], quat.exp(rng.normal(0, MOCAP_ATT_SIGMA, 3)))
+        qk = quat.qmul(qm[k], quat.qexp(*rng.normal(0, MOCAP_ATT_SIGMA, 3)))
         if any(abs(t - to) < 0.5 / MOCAP_HZ for to in s.outliers_at):
             p = p + (0.05, -0.03, 0.02)
         if rng.random() < 0.5:  # mocap hands over either sign of the quaternion
@@ -171,7 +171,7 @@ def run(s: Sensors, cfg: EkfConfig | None = None) -> Run:
         out["t"].append(tk * 1e-9)
         out["p"].append(np.subtract(est.p_w, p[k]))
         out["v"].append(np.subtract(est.v_w, v[k]))
-        out["att"].append(math.degrees(quat.angle_between(est.q_wb, q[k])))
+        out["att"].append(math.degrees(quat.qangle(est.q_wb, q[k])))
         out["ok"].append(est.healthy)
         out["std"].append(est.pos_std_m)
         if k % 50 == 0:
@@ -316,14 +316,14 @@ def imu(t_ns: int, accel=(0.0, 0.0, G)) -> ImuSample:
     return ImuSample(header=hdr(t_ns, "px4.imu"), gyro_b=(0.0, 0.0, 0.0), accel_b=accel)
 
 
-def pose(t_ns: int, p=(0.0, 0.0, 1.0), q=quat.IDENTITY, valid=True, body=1) -> MocapPose:
+def pose(t_ns: int, p=(0.0, 0.0, 1.0), q=quat.Q_IDENTITY, valid=True, body=1) -> MocapPose:
     return MocapPose(header=hdr(t_ns), body_id=body, p_w=p, q_wb=q, valid=valid)
 
 
 def test_not_initialised_until_first_valid_pose():
     ekf = Ekf(EkfConfig(), G)
-    q0 = quat.exp((0.1, -0.2, 0.3))
-    at_rest = quat.rotate(quat.conj(q0), (0.0, 0.0, G))  # specific force of the tilted body
+    q0 = quat.qexp(*(0.1, -0.2, 0.3))
+    at_rest = quat.qrotate(quat.qconj(q0), (0.0, 0.0, G))  # specific force of the tilted body
     for k in range(1, 4):
         ekf.on_imu(imu(k * IMU_NS, accel=at_rest))
     assert ekf.estimate(4 * IMU_NS, hdr(0)) is None
@@ -335,7 +335,7 @@ def test_not_initialised_until_first_valid_pose():
     assert ekf.on_mocap(pose(int(1.5 * IMU_NS), p=(1.0, 2.0, 3.0), q=tuple(-c for c in q0)))
     est = ekf.estimate(3 * IMU_NS, hdr(0))
     assert ekf.healthy and est.healthy
-    assert quat.angle_between(est.q_wb, q0) < 1e-9
+    assert quat.qangle(est.q_wb, q0) < 1e-9
     assert est.q_wb[0] > 0.0
     assert est.v_w == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
     assert est.p_w == pytest.approx((1.0, 2.0, 3.0), abs=1e-12)
