@@ -6,39 +6,43 @@ as floats costs a few tens of nanoseconds each, and stays deterministic for a se
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
+BLOCK = 4096
 
-class Normals:
-    __slots__ = ("_rng", "_buf", "_i")
 
-    def __init__(self, rng: np.random.Generator):
-        self._rng = rng
+class _Stream:
+    __slots__ = ("_draw", "_buf", "_i")
+
+    def __init__(self, draw: Callable[[int], np.ndarray]):
+        self._draw = draw
         self._buf: list[float] = []
         self._i = 0
 
     def __call__(self) -> float:
         if self._i >= len(self._buf):
-            self._buf = self._rng.standard_normal(4096).tolist()
+            self._buf = self._draw(BLOCK).tolist()
             self._i = 0
         x = self._buf[self._i]
         self._i += 1
         return x
 
 
-class Uniforms:
-    __slots__ = ("_rng", "_buf", "_i")
+class Normals(_Stream):
+    """Standard normal samples."""
+
+    __slots__ = ()
 
     def __init__(self, rng: np.random.Generator):
-        self._rng = rng
-        self._buf: list[float] = []
-        self._i = 0
+        super().__init__(rng.standard_normal)
 
-    def __call__(self) -> float:
-        """Uniform in [0, 1)."""
-        if self._i >= len(self._buf):
-            self._buf = self._rng.random(4096).tolist()
-            self._i = 0
-        x = self._buf[self._i]
-        self._i += 1
-        return x
+
+class Uniforms(_Stream):
+    """Uniform samples in [0, 1)."""
+
+    __slots__ = ()
+
+    def __init__(self, rng: np.random.Generator):
+        super().__init__(rng.random)
