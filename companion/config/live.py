@@ -1,8 +1,10 @@
-"""Parameters of the live service: where PX4, the mocap and the servo bus are, and the flight's
-lifecycle. Part of the companion's config (`live:`); the lockstep simulator ignores it."""
+"""Parameters of the live service: where PX4, the mocap, the servo bus and the ground link are,
+and the flight's lifecycle. Part of the companion's config (`live:`); the lockstep simulator
+ignores it."""
 
 from __future__ import annotations
 
+from companion.config.ground import GroundLinkConfig
 from companion.config.schema import config, param, section
 from companion.config.servo_bus import ServoBusConfig
 
@@ -34,6 +36,7 @@ class LiveConfig:
     mocap: MocapConfig = section(MocapConfig, "OptiTrack NatNet")
     use_servo_bus: bool = param(True, "", desc="drive the arm's servo bus (false: no arm I/O)")
     servo: ServoBusConfig = section(ServoBusConfig, "the arm's servo bus")
+    ground: GroundLinkConfig = section(GroundLinkConfig, "the Zenoh ground link")
     estimator_timeout_s: float = param(20.0, "s", 1.0, 600.0,
                                        "give up if the estimator is not healthy by then")
     control_lost_abort_s: float = param(3.0, "s", 0.1, 60.0,

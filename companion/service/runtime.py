@@ -34,7 +34,7 @@ from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
 from companion.logging.writer import McapLog
 from companion.modes import manager as modes
-from companion.msgs import Header, InputMsg, MocapPose, ModeRequest, Outputs
+from companion.msgs import TOPIC, Header, InputMsg, MocapPose, ModeRequest, Outputs
 from companion.service.systemd import Notifier
 
 log = logging.getLogger("companion.service")
@@ -52,6 +52,12 @@ class Service:
         self.mailbox = Mailbox()
         self.pipeline = Pipeline(cfg)
         live = cfg.live
+        self.ground = None  # the Zenoh ground link: telemetry out, checked commands in
+        self._stop_reason: str | None = None
+        if live.ground.enabled:  # first: a refused ground config leaves nothing running
+            from companion.adapters.zenoh import GroundLink
+
+            self.ground = GroundLink(cfg, self.clock, on_estop=self._estop)
         self.px4 = Px4Link(live.px4.url, clock=self.clock, prestream_s=live.px4.prestream_s)
         self.mocap = NatNetSource(server=live.mocap.server, local=live.mocap.local,
                                   command_port=live.mocap.command_port,
@@ -82,7 +88,8 @@ class Service:
     # ------------------------------------------------------------------------------ edges
     def _put(self, msg: InputMsg) -> None:
         self.mailbox.put(msg)
-        self.log.write(msg, msg.header.recv_ns)
+        if type(msg) in TOPIC:  # a ground MissionCommand has no log topic yet
+            self.log.write(msg, msg.header.recv_ns)
         if isinstance(msg, MocapPose) and msg.valid and self.cfg.live.px4.forward_mocap:
             self.px4.send_mocap(msg)
 
@@ -94,6 +101,29 @@ class Service:
         self.log.write(out, t_ns)
         for ev in out.events:
             log.info("mode %s -> %s: %s", ev.previous, ev.mode, ev.reason)
+        if self.ground is not None:
+            m = self.pipeline.modes
+            self.ground.on_tick(t_ns, out, m.mode, m.since_ns, self._health)
+
+    def _health(self) -> dict:
+        """The counters the ground sees in its health telemetry."""
+        st, fcu = self.log.stats(), self.px4.status
+        return {"ticks": self.ticks, "overruns": self.overruns,
+                "mailbox_dropped": self.mailbox.dropped, "ignored": self.pipeline.ignored,
+                "mission_done": self.pipeline.mission_done, "task": self.pipeline.task_index,
+                "fcu": None if fcu is None else {"link_ok": fcu.link_ok, "armed": fcu.armed,
+                                                 "offboard": fcu.offboard,
+                                                 "battery_v": fcu.battery_v},
+                "px4": self.px4.counters(), "mocap": self.mocap.counters(),
+                "servo": None if self.servo is None else self.servo.counters(),
+                "log": {"dropped": st.dropped, "failed": st.failed, "bytes": st.bytes}}
+
+    def _estop(self, reason: str) -> None:
+        """A ground e-stop (its land request is already in the mailbox): end the flight as the
+        first SIGTERM does."""
+        log.warning("%s", reason)
+        self._stop_reason = reason
+        self.stop.set()
 
     async def _tick_loop(self) -> None:
         period = self.cfg.tick_period_ns
@@ -195,10 +225,18 @@ class Service:
         # the servo bus and the log feeder run in threads: a 5 ms GIL switch interval (the
         # default) would let either hold up a tick that is due for that long
         sys.setswitchinterval(0.0005)
+        if self.ground is not None:
+            try:
+                self.ground.open()  # refused credentials or endpoints: no flight
+            except Exception:
+                self.log.close()
+                raise
         readers = [asyncio.create_task(self.px4.run(self._put), name="px4"),
                    asyncio.create_task(self.mocap.run(self._put), name="mocap")]
         if self.servo is not None:
             readers.append(asyncio.create_task(self.servo.run(self._put), name="servo"))
+        if self.ground is not None:
+            readers.append(asyncio.create_task(self.ground.run(self._put), name="ground"))
         ticker = asyncio.create_task(self._tick_loop(), name="tick")
         self.systemd.ready(f"flying {len(self.cfg.mission)} tasks; log {self.log_path}")
         code = 0
@@ -212,9 +250,12 @@ class Service:
             else:
                 flight.cancel()
                 exc = flight.exception() if flight.done() and not flight.cancelled() else None
-                self.result = f"aborted: {exc}" if exc else "stopped by signal"
+                self.result = f"aborted: {exc}" if exc else (self._stop_reason
+                                                            or "stopped by signal")
                 code = 0 if exc is None else 1
                 log.warning("flight %s", self.result)
+                if self.ground is not None:
+                    self.ground.report_error(self.clock.now_ns(), "service", self.result)
             stopper.cancel()
             self.systemd.stopping(self.result)
             await asyncio.wait_for(self._land(), self.cfg.live.shutdown_grace_s)
