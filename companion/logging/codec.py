@@ -59,13 +59,62 @@ def encode(msg: Any) -> bytes:
     """JSON bytes of a message (field order = dataclass order, so equal messages give equal bytes).
 
     The fast path lets orjson write the dataclass directly. orjson writes NaN/inf as `null`, so a
-    `null` anywhere in the output means either a `None` field or a non-finite float; only then we
-    redo it through `_plain`, which spells non-finite floats out and keeps `None` as `null`.
+    `null` in the output means a `None` field, a non-finite float, or those four letters inside
+    a string. When the message's `None` fields account for every `null` there is no non-finite
+    float and the fast bytes are the answer (a message with an optional field left `None`, like
+    `JointGoals.gripper`, stays on the fast path); otherwise it is redone through `_plain`, which
+    spells non-finite floats out and keeps `None` as `null`.
     """
     data = orjson.dumps(msg)
     if b"null" in data:
-        data = orjson.dumps(_plain(msg))
+        count = _NONE_COUNTERS.get(type(msg))
+        if count is None or data.count(b"null") != count(msg):
+            data = orjson.dumps(_plain(msg))
     return data
+
+
+def _optional(hint: Any) -> bool:
+    return (typing.get_origin(hint) in (types.UnionType, typing.Union)
+            and type(None) in typing.get_args(hint))
+
+
+def _holds_none_or_message(hint: Any) -> bool:
+    """True if a value of this hint may hold a None or a dataclass inside a container."""
+    if hint is type(None) or dataclasses.is_dataclass(hint):
+        return True
+    return any(_holds_none_or_message(a) for a in typing.get_args(hint) if a is not Ellipsis)
+
+
+def _none_counter(cls: type) -> Callable[[Any], int] | None:
+    """A function counting the `None` values a `cls` message holds (nested messages included),
+    or None when they cannot be counted from the fields alone (a None or a message inside a
+    tuple): such messages always take `encode`'s slow path."""
+    hints = typing.get_type_hints(cls)
+    terms: list[str] = []
+    env: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        inner = [a for a in typing.get_args(hint) if a is not type(None)] if _optional(hint) \
+            else [hint]
+        if len(inner) != 1:
+            return None
+        h = inner[0]
+        if dataclasses.is_dataclass(h):
+            sub = _none_counter(h)
+            if sub is None:
+                return None
+            env[f"_n_{f.name}"] = sub
+            if _optional(hint):
+                terms.append(f"(1 if (v := m.{f.name}) is None else _n_{f.name}(v))")
+            else:
+                terms.append(f"_n_{f.name}(m.{f.name})")
+        elif _holds_none_or_message(h):
+            return None
+        elif _optional(hint):
+            terms.append(f"(m.{f.name} is None)")
+    src = "def count(m):\n    return " + (" + ".join(terms) if terms else "0") + "\n"
+    exec(compile(src, f"<none counter {cls.__name__}>", "exec"), env)
+    return env["count"]
 
 
 # ---------------------------------------------------------------- decode
@@ -142,35 +191,71 @@ def _converter(hint: Any) -> Conv:
 _DECODERS: dict[type, Callable[[dict], Any]] = {}
 
 
+def _fast_constructible(cls: type) -> bool:
+    """A slotted dataclass without __post_init__ can be built by setting its slots directly:
+    the same object as its __init__ gives, in less than half the time (a frozen dataclass's
+    __init__ goes through object.__setattr__ for every field)."""
+    return ("__slots__" in cls.__dict__ and not hasattr(cls, "__post_init__")
+            and all(isinstance(cls.__dict__.get(f.name), types.MemberDescriptorType)
+                    for f in dataclasses.fields(cls)))
+
+
+def _emit(cls: type, src: str, env: dict[str, Any], lines: list[str], counter: list[int]) -> str:
+    """Append statements that build a `cls` from the dict expression `src`; the variable name."""
+    k = counter[0]
+    counter[0] += 1
+    d, o = f"d{k}", f"o{k}"
+    env[f"_cls{k}"] = cls
+    lines.append(f"{d} = {src}")
+    hints = typing.get_type_hints(cls)
+    fast = _fast_constructible(cls)
+    kwargs = []
+    if fast:
+        lines.append(f"{o} = _new(_cls{k})")
+    for i, f in enumerate(dataclasses.fields(cls)):
+        hint = hints[f.name]
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if required and dataclasses.is_dataclass(hint):
+            expr = _emit(hint, f"{d}[{f.name!r}]", env, lines, counter)
+        else:
+            conv = _converter(hint)
+            tmpl = "{v}" if conv is None else f"_c{k}_{i}({{v}})"
+            if conv is not None:
+                env[f"_c{k}_{i}"] = conv
+            if required:
+                expr = tmpl.format(v=f"{d}[{f.name!r}]")
+            else:
+                # fields with a default may be missing in logs written before they existed
+                if f.default is not dataclasses.MISSING:
+                    env[f"_d{k}_{i}"] = f.default
+                    default = f"_d{k}_{i}"
+                else:
+                    env[f"_d{k}_{i}"] = f.default_factory
+                    default = f"_d{k}_{i}()"
+                expr = (f"({default} if (v := {d}.get({f.name!r}, _missing)) is _missing"
+                        f" else {tmpl.format(v='v')})")
+        if fast:
+            env[f"_s{k}_{i}"] = cls.__dict__[f.name].__set__
+            lines.append(f"_s{k}_{i}({o}, {expr})")
+        else:
+            kwargs.append(f"{f.name}={expr}")
+    if not fast:
+        lines.append(f"{o} = _cls{k}({', '.join(kwargs)})")
+    return o
+
+
 def _dataclass_decoder(cls: type) -> Callable[[dict], Any]:
-    """dict -> `cls`, generated as straight-line source (about 1.5x faster than a generic loop,
-    which matters for replay at many times real time)."""
+    """dict -> `cls`, generated as straight-line source: nested messages inlined, slots set
+    directly (about 3x faster than a generic loop, which matters for replay at many times real
+    time)."""
     if cls in _DECODERS:
         return _DECODERS[cls]
-    hints = typing.get_type_hints(cls)
-    env: dict[str, Any] = {"_cls": cls, "_float": _float, "_float_tuple": _float_tuple}
-    args = []
-    for i, f in enumerate(dataclasses.fields(cls)):
-        conv = _converter(hints[f.name])
-        if conv is None:
-            expr = "{v}"
-        else:
-            env[f"_c{i}"] = conv
-            expr = f"_c{i}({{v}})"
-        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            args.append(f"{f.name}=" + expr.format(v=f"d[{f.name!r}]"))
-        else:
-            # fields with a default may be missing in logs written before they existed
-            if f.default is not dataclasses.MISSING:
-                env[f"_d{i}"] = f.default
-                default = f"_d{i}"
-            else:
-                env[f"_d{i}"] = f.default_factory
-                default = f"_d{i}()"
-            args.append(f"{f.name}=({default} if (v := d.get({f.name!r}, _missing)) is _missing"
-                        f" else {expr.format(v='v')})")
-    env["_missing"] = object()
-    src = "def decode_obj(d):\n    return _cls(" + ", ".join(args) + ")\n"
+    env: dict[str, Any] = {"_float": _float, "_float_tuple": _float_tuple, "_missing": object(),
+                           "_new": object.__new__}
+    lines: list[str] = []
+    out = _emit(cls, "d", env, lines, [0])
+    src = "def decode_obj(d):\n" + "".join(f"    {ln}\n" for ln in lines) + \
+        f"    return {out}\n"
     exec(compile(src, f"<decoder {cls.__name__}>", "exec"), env)
     _DECODERS[cls] = env["decode_obj"]
     return env["decode_obj"]
@@ -194,5 +279,8 @@ def to_plain(msg: Any) -> Any:
 
 
 # build every decoder at import: a bad hint in msgs fails here, not in the middle of a replay
+_NONE_COUNTERS: dict[type, Callable[[Any], int]] = {}
 for _cls in MESSAGE_TYPES.values():
     _dataclass_decoder(_cls)
+    if (_counter := _none_counter(_cls)) is not None:
+        _NONE_COUNTERS[_cls] = _counter

@@ -1,16 +1,23 @@
 """Reading the log back into message dataclasses, also from a file cut short by a crash.
 
-Everything here walks the file front to back with `mcap.stream_reader.StreamReader` instead of
-`make_reader`: the seeking reader needs the summary and footer that a killed writer never wrote,
-and the non-seeking reader's default log-time ordering reads to the end before yielding anything,
-so on a truncated file it yields nothing (simlog.md 2.3). A linear walk returns every record of
-every complete chunk and stops quietly where the file ends. The writer writes in `write()` order,
-which the driver keeps in log-time order, so file order is the order replay wants.
+Everything here walks the file front to back instead of using `make_reader`: the seeking reader
+needs the summary and footer that a killed writer never wrote, and the non-seeking reader's
+default log-time ordering reads to the end before yielding anything, so on a truncated file it
+yields nothing (simlog.md 2.3). A linear walk returns every record of every complete chunk and
+stops quietly where the file ends. The writer writes in `write()` order, which the driver keeps
+in log-time order, so file order is the order replay wants.
+
+The walk (`_scan`) is our own, on the MCAP record framing (opcode, u64 length, body): it seeks
+over the index records and cuts messages out of a chunk with one struct call each, where the
+mcap library's StreamReader parses every message index entry and builds a record object per
+message (together about 5x the cost of decoding the messages). Non-message records are still
+parsed by the mcap library's record classes, and the tests read our files with its readers.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import os
 import struct
@@ -23,9 +30,9 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Chunk, DataEnd, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.records import Header as McapHeader
-from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.stream_reader import CRCValidationError
 from mcap.writer import CompressionType, Writer
 
 from companion.logging import codec, schemas
@@ -42,65 +49,136 @@ _TAIL_ERRORS = (McapError, ValueError, struct.error, EOFError, IndexError, Runti
 
 _OP_LEN = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+_U64 = struct.Struct("<Q")
+MAGIC = b"\x89MCAP0\r\n"
+# records a linear read has no use for: the indexes and the summary (seeked over, not parsed;
+# parsing the message indexes with the mcap library cost more than decoding the messages)
+_SKIP = frozenset((Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX,
+                   Opcode.METADATA_INDEX, Opcode.STATISTICS, Opcode.SUMMARY_OFFSET))
+_END = frozenset((Opcode.DATA_END, Opcode.FOOTER))
 
 
-def _chunk_records(chunk: Chunk) -> Iterator[Any]:
-    """The records inside a chunk. Messages are cut out with one struct call each: the mcap
-    library's generic record reader costs about 7 us a message, which a 50x replay cannot pay."""
-    if chunk.compression == "zstd":
-        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    elif chunk.compression == "lz4":
+class _Torn(Exception):
+    """The file ends inside a record."""
+
+
+def _chunk_data(body: bytes) -> bytes:
+    """The uncompressed records of a chunk record's body (CRC checked when there is one)."""
+    _start, _end, size, crc, n = _CHUNK_HEAD.unpack_from(body, 0)
+    compression = body[32:32 + n].decode()
+    (length,) = _U64.unpack_from(body, 32 + n)
+    pos = 40 + n
+    if pos + length > len(body):
+        raise _Torn
+    blob = body[pos:pos + length]
+    if compression == "zstd":
+        data = zstandard.decompress(blob, size)
+    elif compression == "lz4":
         import lz4.frame
 
-        data = lz4.frame.decompress(chunk.data)
-    elif chunk.compression == "":
-        data = chunk.data
+        data = lz4.frame.decompress(blob)
+    elif compression == "":
+        data = blob
     else:
-        raise McapError(f"unsupported chunk compression {chunk.compression!r}")
-    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise CRCValidationError(expected=chunk.uncompressed_crc, actual=zlib.crc32(data),
-                                 record=chunk)
+        raise McapError(f"unsupported chunk compression {compression!r}")
+    if crc != 0 and zlib.crc32(data) != crc:
+        raise CRCValidationError(expected=crc, actual=zlib.crc32(data), record=None)
+    return data
+
+
+def _inner(data: bytes) -> list[tuple[int, Any]]:
+    """(opcode, payload) of the records in a chunk: a message's payload is (channel, sequence,
+    log time, publish time, data), cut out with one struct call (the mcap library's generic
+    record reader costs about 7 us a message, which a 50x replay cannot pay); any other
+    record's is its body."""
+    out: list[tuple[int, Any]] = []
+    append = out.append
     pos, end = 0, len(data)
     op_len, msg_head = _OP_LEN.unpack_from, _MSG_HEAD.unpack_from
+    message = Opcode.MESSAGE
     while pos < end:
         opcode, length = op_len(data, pos)
         body = pos + 9
         pos = body + length
-        if opcode == Opcode.MESSAGE:
+        if pos > end:
+            raise _Torn
+        if opcode == message:
             ch, seq, log_time, pub_time = msg_head(data, body)
-            yield Message(channel_id=ch, sequence=seq, log_time=log_time, publish_time=pub_time,
-                          data=data[body + 22:pos])
-        elif opcode == Opcode.CHANNEL:
-            yield Channel.read(ReadDataStream(io.BytesIO(data[body:pos])))
-        elif opcode == Opcode.SCHEMA:
-            yield Schema.read(ReadDataStream(io.BytesIO(data[body:pos])))
+            append((message, (ch, seq, log_time, pub_time, data[body + 22:pos])))
+        else:
+            append((opcode, data[body:pos]))
+    return out
 
 
-def _records(f: IO[bytes], *, emit_chunks: bool = False) -> Iterator[Any]:
-    """The data-section records of an MCAP stream, ending without an error at a truncation.
+def _scan(f: IO[bytes]) -> Iterator[tuple[int, Any]]:
+    """(opcode, payload) of every data-section record, chunks opened (see `_inner`), ending
+    without an error where the file ends, even inside a record.
 
     Stops at DataEnd: the summary after it repeats schemas and channels and holds no messages.
-    A chunk is read whole before any of its records is yielded, so a torn chunk yields nothing.
+    A chunk is read and checked whole before any of its records is yielded, so a torn chunk
+    yields nothing.
     """
-    it = iter(StreamReader(f, emit_chunks=True, validate_crcs=True).records)
+    if f.read(8) != MAGIC:
+        return
+    read, seek = f.read, f.seek
+    unpack = _OP_LEN.unpack
+    chunk, message = Opcode.CHUNK, Opcode.MESSAGE
     while True:
-        try:
-            rec = next(it)
-            if isinstance(rec, Chunk) and not emit_chunks:
-                inner = list(_chunk_records(rec))
-            else:
-                inner = None
-        except StopIteration:
+        head = read(9)
+        if len(head) < 9:
             return
-        except _TAIL_ERRORS:
-            # a truncated or torn tail: everything before it has been returned
+        opcode, length = unpack(head)
+        if opcode in _END:
             return
-        if isinstance(rec, DataEnd):
+        if opcode in _SKIP:
+            seek(length, 1)
+            continue
+        body = read(length)
+        if len(body) < length:
             return
-        if inner is None:
-            yield rec
-        else:
+        if opcode == chunk:
+            try:
+                inner = _inner(_chunk_data(body))
+            except (_Torn, *_TAIL_ERRORS):
+                # a torn or corrupt chunk: everything before it has been returned
+                return
             yield from inner
+        elif opcode == message:
+            ch, seq, log_time, pub_time = _MSG_HEAD.unpack_from(body, 0)
+            yield message, (ch, seq, log_time, pub_time, body[22:])
+        else:
+            yield opcode, body
+
+
+def _parse(opcode: int, body: bytes) -> Any:
+    """The mcap record object of a non-message record body (None for one we do not use)."""
+    cls = _RECORD_TYPES.get(opcode)
+    if cls is None:
+        return None
+    return cls.read(ReadDataStream(io.BytesIO(body)))
+
+
+_RECORD_TYPES = {Opcode.HEADER: McapHeader, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel,
+                 Opcode.METADATA: Metadata, Opcode.ATTACHMENT: Attachment}
+
+
+def _records(f: IO[bytes]) -> Iterator[Any]:
+    """The data-section records of an MCAP stream as mcap record objects (Header, Schema,
+    Channel, Message, Metadata, Attachment), ending without an error at a truncation."""
+    message = Opcode.MESSAGE
+    for opcode, payload in _scan(f):
+        if opcode == message:
+            ch, seq, log_time, pub_time, data = payload
+            yield Message(channel_id=ch, sequence=seq, log_time=log_time,
+                          publish_time=pub_time, data=data)
+            continue
+        try:
+            rec = _parse(opcode, payload)
+        except _TAIL_ERRORS:
+            return
+        if rec is not None:
+            yield rec
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,20 +200,30 @@ def read_log(path: Path, *, topics: set[str] | None = None,
     (`/viz/...`) are skipped unless `viz=True`, then they come back as `RawMessage`. Works on a
     complete file and on one cut short (it ends at the last complete chunk).
     """
+    for topic, log_time, dec, data in read_raw(path, topics=topics, viz=viz):
+        yield topic, log_time, dec(data)
+
+
+def read_raw(path: Path, *, topics: set[str] | None = None, viz: bool = False
+             ) -> Iterator[tuple[str, int, Callable[[bytes], Any], bytes]]:
+    """(topic, log_time_ns, decoder, data) for every message, in file order, undecoded:
+    `decoder(data)` gives what `read_log` yields. For readers that decode only some messages
+    (replay compares logged outputs as bytes)."""
     with open(path, "rb") as f:
-        decoders: dict[int, tuple[str, Callable[[bytes], Any] | None, str]] = {}
+        decoders: dict[int, tuple[str, Callable[[bytes], Any]]] = {}
         schema_names: dict[int, str] = {}
-        for rec in _records(f):
-            if isinstance(rec, Message):
-                entry = decoders.get(rec.channel_id)
-                if entry is None:
-                    continue  # a channel we chose to skip (or never saw)
-                topic, dec, schema_name = entry
-                msg = dec(rec.data) if dec is not None else RawMessage(schema_name, rec.data)
-                yield topic, rec.log_time, msg
-            elif isinstance(rec, Schema):
+        message, schema, channel = Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL
+        get = decoders.get
+        for opcode, payload in _scan(f):
+            if opcode == message:
+                entry = get(payload[0])
+                if entry is not None:  # else a channel we chose to skip (or never saw)
+                    yield entry[0], payload[2], entry[1], payload[4]
+            elif opcode == schema:
+                rec = _parse(opcode, payload)
                 schema_names[rec.id] = rec.name
-            elif isinstance(rec, Channel):
+            elif opcode == channel:
+                rec = _parse(opcode, payload)
                 if topics is not None and rec.topic not in topics:
                     continue
                 name = schema_names.get(rec.schema_id, "")
@@ -145,18 +233,41 @@ def read_log(path: Path, *, topics: set[str] | None = None,
                                      "the log is newer than this code")
                 if cls is None and not viz:
                     continue
-                decoders[rec.id] = (rec.topic, codec.decoder(cls) if cls else None, name)
+                decoders[rec.id] = (rec.topic, codec.decoder(cls) if cls else
+                                    functools.partial(RawMessage, name))
 
 
 def read_metadata(path: Path) -> dict[str, dict[str, str]]:
     """Every metadata record, by name (the writer puts them at the head of the file)."""
     out: dict[str, dict[str, str]] = {}
     with open(path, "rb") as f:
-        # chunks hold messages only, so they need not be decompressed to find the metadata
-        for rec in _records(f, emit_chunks=True):
-            if isinstance(rec, Metadata):
-                out[rec.name] = dict(rec.metadata)
+        for rec in _metadata_records(f):
+            out[rec.name] = dict(rec.metadata)
     return out
+
+
+def _metadata_records(f: IO[bytes]) -> Iterator[Metadata]:
+    """The Metadata records of the data section, without opening a chunk: our writer keeps
+    metadata outside the chunks (at the head of the file)."""
+    if f.read(8) != MAGIC:
+        return
+    while True:
+        head = f.read(9)
+        if len(head) < 9:
+            return
+        opcode, length = _OP_LEN.unpack(head)
+        if opcode in _END:
+            return
+        if opcode != Opcode.METADATA:
+            f.seek(length, 1)
+            continue
+        body = f.read(length)
+        if len(body) < length:
+            return
+        try:
+            yield _parse(opcode, body)
+        except _TAIL_ERRORS:
+            return
 
 
 def topic_counts(path: Path) -> dict[str, int]:
