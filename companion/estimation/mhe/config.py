@@ -1,0 +1,62 @@
+"""Parameters of the contact-force MHE (paper IV-C, eqs. 20-23) and of its inclination output."""
+
+from __future__ import annotations
+
+from companion.config.schema import config, param
+
+
+@config
+class MheConfig:
+    """Contact-force moving-horizon estimator. Noise defaults: the realism profile
+    (shared/design/sim-profile.md) as the companion sees it after its EKF and thrust model."""
+
+    horizon: int = param(20, "", 2, 200, "N of eq. 23: process steps in the window (N+1 nodes)")
+    solver: str = param("qp", "", choices=("qp", "nlp"),
+                        desc="qp: the structured QP (u measured, linearised input noise, qrqp); "
+                        "nlp: the paper's nonlinear form with u estimated (ipopt)")
+    mocap_pos_std_m: float = param(0.0002, "m", 1e-6, 0.1,
+                                   "position measurement noise (mocap 0.2 mm)")
+    vel_std_mps: float = param(0.005, "m/s", 1e-5, 1.0,
+                               "velocity measurement noise, when a velocity is pushed")
+    accel_std_mps2: float = param(0.05, "m/s^2", 1e-4, 10.0,
+                                  "isotropic unmodelled acceleration (drag, disturbance, model)")
+    thrust_std_frac: float = param(0.005, "", 0.0, 0.2,
+                                   "thrust magnitude noise, fraction of the thrust (after the "
+                                   "online scale)")
+    tilt_std_rad: float = param(0.0015, "rad", 0.0, 0.1,
+                                "thrust-axis direction noise (EKF attitude error)")
+    force_rw_n_per_sqrt_s: float = param(0.5, "N/sqrt(s)", 1e-4, 100.0,
+                                         "random walk of the contact force (eq. 21: F constant "
+                                         "within the horizon up to this noise)")
+    init_force_std_n: float = param(10.0, "N", 0.01, 1000.0, "prior std of F at start/reset")
+    init_vel_std_mps: float = param(0.5, "m/s", 1e-4, 10.0, "prior std of v at start/reset")
+    noise_bound_sigma: float = param(6.0, "", 0.0, 100.0,
+                                     "bounded noise: |whitened w|, |v| <= this many sigma "
+                                     "(0 = unbounded)")
+    force_bound_n: float = param(200.0, "N", 1.0, 1e4, "box on each force component")
+    friction_cone: bool = param(True, "", desc="constrain F to the friction cone about the "
+                                "current normal estimate (F.n >= 0: never pulls)")
+    mu_cone: float = param(0.6, "", 0.0, 5.0,
+                           "friction coefficient of the cone (pyramid circumscribing it)")
+    cone_release_sigma: float = param(5.0, "", 1.0, 100.0,
+                                      "drop the cone when the unconstrained estimate lies this "
+                                      "many sigma outside it (a contact on another surface)")
+    normal_model: str = param("wheels", "", choices=("wheels", "force"),
+                              desc="wheels: normal = the force with the axle (y_b) and rolling-"
+                              "friction components removed; force: the force direction (paper)")
+    mu_roll: float = param(0.03, "", 0.0, 0.5, "nominal rolling friction, removed by 'wheels'")
+    roll_speed_eps_mps: float = param(0.02, "m/s", 1e-4, 1.0,
+                                      "speed over which the rolling friction's sign is smoothed")
+    contact_force_min_n: float = param(1.5, "N", 0.0, 100.0,
+                                       "normal force below which there is no contact estimate")
+    confidence_std_rad: float = param(0.05, "rad", 1e-4, 1.0,
+                                      "inclination std at which the confidence reaches 0")
+    converged_std_rad: float = param(0.0175, "rad", 1e-4, 1.0,
+                                     "inclination std below which the estimate may converge")
+    converged_hold_s: float = param(0.05, "s", 0.0, 5.0,
+                                    "time the contact and std conditions must hold to converge")
+    max_iter: int = param(50, "", 1, 10000, "solver iteration limit")
+    deadline_s: float = param(0.008, "s", 1e-4, 1.0, "worker: a solve longer than this is late")
+    max_age_s: float = param(0.1, "s", 1e-3, 10.0,
+                             "worker: the last good solution ages out after this long")
+    gc_guard: bool = param(True, "", desc="keep the garbage collector out of the solve")

@@ -1,0 +1,359 @@
+"""`ContactMhe`: push samples, solve the receding window, read the contact force and the surface.
+
+    mhe = ContactMhe(MheConfig(), mass_kg=2.22, g=9.80665)
+    mhe.push(t_ns, p_w, q_wb, thrust_n, arm_force_w)      # one node per sample (e.g. each mocap)
+    sol = mhe.solve()                                     # MheSolution at the newest node
+
+Arrival cost (eq. 23's third term): xbar and Pbar are the prior at the window's first node of a
+Joseph-form Kalman filter run alongside on the same linear model without constraints (the paper's
+"EKF without considering the constraints"); the prior, not the posterior, so that node's
+measurement is not counted twice. Hence with no active constraint the MHE's newest state is that
+filter's posterior exactly (tests/unit/test_mhe.py). The filter also supplies the force covariance
+behind the confidence, the fallback answer of a failed solve, and the cone's release test.
+
+Deterministic: the answer depends only on what was pushed and on the solve times' sequence of
+window ends (warm starts change the work, not the optimum: the problem is strictly convex).
+`solve_ms` is wall-clock and the only field that is not reproducible.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.estimation.mhe.config import MheConfig
+from companion.estimation.mhe.inclination import (
+    cone_frame,
+    inclination_of,
+    inclination_std,
+    normal_from_force,
+)
+from companion.estimation.mhe.model import (
+    C_B,
+    C_HV,
+    C_L,
+    C_R,
+    C_T,
+    C_U1,
+    C_Y,
+    C_YP,
+    C_YV,
+    C_Z,
+    M2MM,
+    NE,
+    NX,
+    NodeBuffer,
+    accel_noise_chol,
+    rotmat_np,
+    step_matrices,
+    step_offset,
+)
+from companion.estimation.mhe.qp import N_CONE, NU, MheForm
+
+Vec3 = tuple[float, float, float]
+
+_FORMS: dict[tuple, MheForm] = {}
+
+
+def _form(cfg: MheConfig) -> MheForm:
+    """Built once per process and shape (a build is 0.1-1 s of casadi graph work)."""
+    key = (cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad, cfg.thrust_std_frac)
+    if key not in _FORMS:
+        _FORMS[key] = MheForm(cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad,
+                              cfg.thrust_std_frac)
+    return _FORMS[key]
+
+
+@dataclass(frozen=True, slots=True)
+class MheSolution:
+    """The estimate at the newest node of the window (`stamp_ns`).
+
+    force_w: contact force on the vehicle, world, N (the arm's known force excluded).
+    normal_w: surface normal estimate (unit, world, pointing from the surface to the vehicle).
+    inclination_rad: angle of the normal to the vertical (floor 0, wall pi/2); nan without contact.
+    inclination_std_rad: its std from the force covariance (inf without contact).
+    confidence: 0..1, 1 - std / cfg.confidence_std_rad while in contact, else 0.
+    converged: in contact with std <= cfg.converged_std_rad for cfg.converged_hold_s.
+    contact: the normal force exceeds cfg.contact_force_min_n.
+    ok: the solver succeeded (else the fields hold the unconstrained filter's estimate).
+    status: 'ok', 'warmup' (window not full: the filter's estimate), 'failed: <solver status>'
+    (or 'late' when the worker's deadline passed). solve_ms: wall-clock of the solve.
+    """
+
+    stamp_ns: int
+    force_w: Vec3
+    normal_w: Vec3
+    inclination_rad: float
+    inclination_std_rad: float
+    confidence: float
+    converged: bool
+    contact: bool
+    ok: bool
+    status: str
+    solve_ms: float
+    iterations: int
+    p_w: Vec3
+    v_w: Vec3
+    cone_active: bool
+
+
+class ContactMhe:
+    def __init__(self, cfg: MheConfig, mass_kg: float, g: float = 9.80665):
+        """`mass_kg`: the mass the thrust accelerates apart from what `arm_force_w` accounts for
+        (the chassis mass when the arm's reaction force incl. its weight is pushed; all-up mass
+        when it is not)."""
+        self.cfg = cfg
+        self.mass = float(mass_kg)
+        self.g = float(g)
+        self.n = cfg.horizon
+        self.form = _form(cfg)
+        self.nlp = cfg.solver == "nlp"
+        self.buf = NodeBuffer(self.n + 1)
+        self.s_p = cfg.mocap_pos_std_m * M2MM
+        self.s_v = cfg.vel_std_mps * M2MM
+        k = cfg.noise_bound_sigma
+        lbx = np.full(self.form.nz, -np.inf)
+        ubx = np.full(self.form.nz, np.inf)
+        nu = NU if self.nlp else 0
+        for i in range(self.n + 1):
+            o = i * self.form.stride
+            lbx[o + 6: o + 9], ubx[o + 6: o + 9] = -cfg.force_bound_n, cfg.force_bound_n
+            if i < self.n:
+                if self.nlp:
+                    lbx[o + NX], ubx[o + NX] = 0.0, np.inf
+                    lbx[o + NX + 1: o + NX + 3], ubx[o + NX + 1: o + NX + 3] = -0.5, 0.5
+                if k > 0:
+                    lbx[o + NX + nu: o + NX + nu + NE] = -k
+                    ubx[o + NX + nu: o + NX + nu + NE] = k
+        self.lbx, self.ubx = lbx, ubx
+        self.reset()
+
+    # ------------------------------------------------------------------------------ input
+    def reset(self) -> None:
+        """Forget everything (new flight, or the data stream broke)."""
+        self.buf.clear()
+        self.t0_ns: int | None = None
+        self.last_ns: int | None = None
+        self._warm = None  # (total nodes at the solve, z, lam_x, lam_g)
+        self._cone: np.ndarray | None = None  # [n, t1, t2] of the constraint, or None
+        self._conv_since: int | None = None
+
+    def set_mass(self, mass_kg: float) -> None:
+        self.mass = float(mass_kg)
+
+    def set_cone_normal(self, normal_w: Vec3 | None) -> None:
+        """Impose (or drop, None) the friction cone's normal, e.g. a surface the planner knows."""
+        if normal_w is None:
+            self._cone = None
+            return
+        n = np.asarray(normal_w, dtype=float)
+        self._cone = cone_frame(n / np.linalg.norm(n), None)
+
+    def push(self, t_ns: int, p_w: Vec3, q_wb, thrust_n: float,
+             arm_force_w: Vec3 | None = None, v_w: Vec3 | None = None) -> bool:
+        """Add one node: position measurement p_w (m, mocap or EKF) at t_ns, the attitude q_wb
+        (w-first, EKF) and thrust (N, through the thrust model with its online scale and the
+        motor lag) held until the next node, the arm's force on the vehicle (world, N), and
+        optionally a velocity measurement (m/s; the paper's h also measures V). False (and
+        ignored) when t_ns does not advance."""
+        if self.last_ns is not None and t_ns <= self.last_ns:
+            return False
+        if self.t0_ns is None:
+            self.t0_ns = t_ns
+        r = rotmat_np(q_wb)
+        z_b = r[:, 2]
+        acc = (float(thrust_n) * z_b) / self.mass
+        if arm_force_w is not None:
+            acc = acc + np.asarray(arm_force_w, dtype=float) / self.mass
+        acc[2] -= self.g
+        la = accel_noise_chol(self.cfg, self.mass, float(thrust_n), z_b,
+                              0.0 if self.nlp else 1.0, 0.0 if self.nlp else 1.0)
+        i = self.buf.next_index()
+        row = self.buf.rows[i]
+        row[C_T] = (t_ns - self.t0_ns) * 1e-9
+        row[C_B: C_B + 3] = M2MM * acc
+        row[C_L: C_L + 9] = (M2MM * la).ravel()
+        row[C_YP: C_YP + 3] = np.asarray(p_w, dtype=float) * M2MM
+        row[C_YV: C_YV + 3] = 0.0 if v_w is None else np.asarray(v_w, dtype=float) * M2MM
+        row[C_HV] = 0.0 if v_w is None else 1.0
+        row[C_U1] = float(thrust_n)
+        row[C_Z: C_Z + 3] = z_b
+        row[C_Y: C_Y + 3] = r[:, 1]
+        row[C_R: C_R + 9] = r.ravel()
+        self._filter(i)
+        self.buf.commit()
+        self.last_ns = t_ns
+        return True
+
+    def _filter(self, i: int) -> None:
+        """Joseph-form KF step to node i: the prior for the arrival cost, then the update."""
+        b = self.buf
+        row = b.rows[i]
+        if b.n == 0:
+            xb = np.zeros(NX)
+            xb[0:3] = row[C_YP: C_YP + 3]
+            pb = np.diag([1e6] * 3 + [(self.cfg.init_vel_std_mps * M2MM) ** 2] * 3
+                         + [self.cfg.init_force_std_n ** 2] * 3)
+        else:
+            prev = b.rows[i - 1]
+            dt = row[C_T] - prev[C_T]
+            a, g = step_matrices(dt, self.mass, self._la(prev), self.cfg.force_rw_n_per_sqrt_s)
+            xb = a @ b.xhat[i - 1] + step_offset(dt, prev[C_B: C_B + 3])
+            pb = a @ b.phat[i - 1] @ a.T + g @ g.T
+        b.xbar[i], b.pbar[i] = xb, pb
+        hv = row[C_HV] > 0.5
+        m = 6 if hv else 3
+        h = np.zeros((m, NX))
+        h[0:3, 0:3] = np.eye(3)
+        y = row[C_YP: C_YP + 3]
+        rdiag = [self.s_p ** 2] * 3
+        if hv:
+            h[3:6, 3:6] = np.eye(3)
+            y = np.concatenate((y, row[C_YV: C_YV + 3]))
+            rdiag += [self.s_v ** 2] * 3
+        rm = np.diag(rdiag)
+        s = h @ pb @ h.T + rm
+        k = np.linalg.solve(s, h @ pb).T
+        ikh = np.eye(NX) - k @ h
+        b.xhat[i] = xb + k @ (y - h @ xb)
+        b.phat[i] = ikh @ pb @ ikh.T + k @ rm @ k.T
+
+    def _la(self, row: np.ndarray) -> np.ndarray:
+        if self.nlp:  # the nlp form estimates the inputs: only the isotropic floor is noise
+            return self.cfg.accel_std_mps2 * M2MM * np.eye(3)
+        return row[C_L: C_L + 9].reshape(3, 3)
+
+    # ------------------------------------------------------------------------------ solve
+    def filter_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The arrival filter's posterior at the newest node in SI: x = [p m, v m/s, F N], P."""
+        i = self.buf.n - 1
+        sc = np.array([1e-3] * 6 + [1.0] * 3)
+        return self.buf.xhat[i] * sc, self.buf.phat[i] * np.outer(sc, sc)
+
+    def solve(self) -> MheSolution:
+        if self.buf.n == 0:
+            raise RuntimeError("ContactMhe.solve before any push")
+        guard = self.cfg.gc_guard and gc.isenabled()
+        if guard:
+            gc.disable()
+        try:
+            t0 = time.perf_counter()
+            out = self._solve()
+            ms = (time.perf_counter() - t0) * 1e3
+        finally:
+            if guard:
+                gc.enable()
+        return self._finish(*out, ms)
+
+    def _solve(self):
+        n, b, form = self.n, self.buf, self.form
+        i_end = b.n - 1
+        if b.n < n + 1:
+            return b.xhat[i_end], True, "warmup", 0, False
+        w = b.rows[b.n - n - 1: b.n]
+        i0 = b.n - n - 1
+        dts = np.diff(w[:, C_T])
+        if self.nlp:
+            bk = w[:-1, C_B: C_B + 3] - (M2MM / self.mass) * w[:-1, C_U1: C_U1 + 1] * w[:-1,
+                                                                                    C_Z: C_Z + 3]
+            steps = np.column_stack((dts, bk, w[:-1, C_U1], w[:-1, C_R: C_R + 9]))
+        else:
+            steps = np.column_stack((dts, w[:-1, C_B: C_B + 12]))
+        cone = self._cone
+        frame = cone if cone is not None else np.array([0, 0, 1, 1, 0, 0, 0, 1, 0.0])
+        glob = np.concatenate((b.xbar[i0], np.linalg.inv(b.pbar[i0]).ravel(), frame,
+                               (self.cfg.mu_cone, self.cfg.force_rw_n_per_sqrt_s, self.s_p,
+                                self.s_v, self.mass, self.cfg.accel_std_mps2)))
+        pvec = np.concatenate((w[:, C_YP: C_HV + 1].ravel(), steps.ravel(), glob))
+        z0, lx0, lg0 = self._warm_start(w, i0)
+        z, lx, lg, ok, status, iters = form.solve(
+            pvec, self.lbx, self.ubx, self.cfg.friction_cone and cone is not None, z0, lx0, lg0)
+        if ok and np.all(np.isfinite(z)):
+            self._warm = (b.total, z, lx, lg)
+            return z[n * form.stride: n * form.stride + NX], True, "ok", iters, True
+        self._warm = None
+        return b.xhat[i_end], False, f"failed: {status}", iters, True
+
+    def _warm_start(self, w: np.ndarray, i0: int):
+        """Shift the previous solution by the nodes pushed since; new nodes from the filter."""
+        n, form, b = self.n, self.form, self.buf
+        st = form.stride
+        z0 = np.zeros(form.nz)
+        xs = b.xhat[i0: i0 + n + 1]
+        for k in range(n + 1):
+            z0[k * st: k * st + NX] = xs[k]
+            if self.nlp and k < n:
+                z0[k * st + NX] = w[k, C_U1]
+        if self._warm is None:
+            return z0, None, None
+        total, zp, lxp, lgp = self._warm
+        s = b.total - total
+        if s > n:
+            return z0, None, None
+        z0[: form.nz - s * st] = zp[s * st:]
+        lx0 = np.zeros(form.nz)
+        lx0[: form.nz - s * st] = lxp[s * st:]
+        lg0 = np.zeros(form.ng)
+        nd = form.ng_dyn
+        lg0[: nd - s * NX] = lgp[s * NX: nd]
+        lg0[nd: form.ng - s * N_CONE] = lgp[nd + s * N_CONE:]
+        return z0, lx0, lg0
+
+    def _finish(self, x, ok: bool, status: str, iters: int, solved: bool,
+                ms: float) -> MheSolution:
+        cfg, b = self.cfg, self.buf
+        i = b.n - 1
+        row = b.rows[i]
+        stamp = self.t0_ns + round(row[C_T] * 1e9)
+        f = np.array(x[6:9], dtype=float)
+        v = np.array(x[3:6], dtype=float) * 1e-3
+        cov_f = b.phat[i][6:9, 6:9]
+        y_b = row[C_Y: C_Y + 3] if cfg.normal_model == "wheels" else None
+        nrm, fn, spread = normal_from_force(f, y_b, v, cfg.mu_roll, cfg.roll_speed_eps_mps)
+        contact = fn >= cfg.contact_force_min_n and float(np.dot(f, nrm)) > 0.0
+        std = inclination_std(cov_f, fn, spread) if contact else math.inf
+        conf = max(0.0, min(1.0, 1.0 - std / cfg.confidence_std_rad)) if contact else 0.0
+        good = ok and contact and std <= cfg.converged_std_rad
+        if good:
+            if self._conv_since is None:
+                self._conv_since = stamp
+        else:
+            self._conv_since = None
+        converged = good and (stamp - self._conv_since) * 1e-9 >= cfg.converged_hold_s
+        if ok and solved:
+            self._update_cone(nrm, conf, y_b, i)
+        return MheSolution(
+            stamp_ns=stamp, force_w=tuple(f.tolist()), normal_w=tuple(nrm.tolist()),
+            inclination_rad=inclination_of(nrm) if contact else math.nan,
+            inclination_std_rad=std, confidence=conf, converged=converged, contact=contact,
+            ok=ok, status=status, solve_ms=ms, iterations=iters,
+            p_w=tuple((np.asarray(x[0:3]) * 1e-3).tolist()), v_w=tuple(v.tolist()),
+            cone_active=self._cone is not None and cfg.friction_cone)
+
+    def _update_cone(self, nrm: np.ndarray, conf: float, y_b, i: int) -> None:
+        """Follow a confident normal; hold it through a contact loss (so the force shrinks to the
+        apex instead of pulling); drop it when the unconstrained filter's force lies well outside
+        (a contact on another surface)."""
+        if not self.cfg.friction_cone:
+            return
+        if conf >= 0.5:
+            self._cone = cone_frame(nrm, y_b)
+            return
+        if self._cone is None:
+            return
+        f = self.buf.xhat[i][6:9]
+        cov = self.buf.phat[i][6:9, 6:9]
+        n, t1, t2 = self._cone[0:3], self._cone[3:6], self._cone[6:9]
+        mu, k = self.cfg.mu_cone, self.cfg.cone_release_sigma
+        fn = float(n @ f)
+        out = fn < -k * math.sqrt(float(n @ cov @ n))
+        for t in (t1, t2):
+            d = t - mu * n  # facet |F.t| <= mu F.n, both signs
+            for dd in (d, -t - mu * n):
+                out |= float(dd @ f) > k * math.sqrt(float(dd @ cov @ dd))
+        if out:
+            self._cone = None
