@@ -41,6 +41,7 @@ _P, _V, _TH, _BG, _BA = 0, 3, 6, 9, 12
 # nominal layout: p 0:3, v 3:6, q 6:10, b_g 10:13, b_a 13:16
 _NOM = 16
 _MEAS_IDX = (0, 1, 2, 6, 7, 8)  # error-state components the mocap pose observes
+_MEAS_COLS = np.array(_MEAS_IDX, dtype=np.intp)
 
 
 def _flat(rows_cols: list[tuple[int, int]]) -> np.ndarray:
@@ -100,14 +101,17 @@ class ErrorStateKF(ExtendedKalmanFilter):
         self.nom: list[float] = [0.0] * _NOM
         self.nom[6] = 1.0
         self.g = float(gravity_mps2)
-        self._Fv = self.F.reshape(-1)  # views: F and Q are written in place, never replaced
-        self._Qv = self.Q.reshape(-1)
+        self._Fv = self.F.reshape(-1)  # a view: F is written in place, never replaced
         self._qa = cfg.accel_noise ** 2
         self._qg = cfg.gyro_noise ** 2
         self._qbg = cfg.gyro_bias_rw ** 2
         self._qba = cfg.accel_bias_rw ** 2
         self.Q[:] = 0.0
+        # Q depends only on (dt, period), which take a handful of values (the IMU period and
+        # the fractions a rewind cuts it into), so each is built once; never mutated after.
+        self._Q_cache: dict[tuple[float, float], np.ndarray] = {}
         self.R = np.diag([cfg.mocap_pos_std_m ** 2] * 3 + [cfg.mocap_att_std_rad ** 2] * 3)
+        self._R_diag = self.R.diagonal().copy()
         self.H = np.zeros((6, 15))
         for row, col in enumerate(_MEAS_IDX):
             self.H[row, col] = 1.0
@@ -140,6 +144,12 @@ class ErrorStateKF(ExtendedKalmanFilter):
             -r20 * dt, -r21 * dt, -r22 * dt,
             wz, -wy, -wz, wx, wy, -wx,
             -dt, -dt, -dt)
+        Q = self._Q_cache.get((dt, period))
+        if Q is None:
+            Q = self._build_q(dt, period)
+        self.Q = Q
+
+    def _build_q(self, dt: float, period: float) -> np.ndarray:
         # The per-sample noise σ of one IMU sample is spread over its interval as a density
         # σ²·period, so a rewound interval split in two pieces adds up to the same variance.
         qa = self._qa * period * dt
@@ -148,8 +158,25 @@ class ErrorStateKF(ExtendedKalmanFilter):
         qba = self._qba * dt
         qp = 0.25 * qa * dt * dt
         qpv = 0.5 * qa * dt
-        self._Qv[_Q_IDX] = (qp, qp, qp, qa, qa, qa, qg, qg, qg, qbg, qbg, qbg, qba, qba, qba,
-                            qpv, qpv, qpv, qpv, qpv, qpv)
+        Q = np.zeros((15, 15))
+        Q.reshape(-1)[_Q_IDX] = (qp, qp, qp, qa, qa, qa, qg, qg, qg, qbg, qbg, qbg,
+                                 qba, qba, qba, qpv, qpv, qpv, qpv, qpv, qpv)
+        cache = self._Q_cache
+        if len(cache) >= 64:  # irregular live IMU timing: keep the cache bounded
+            cache.clear()
+        cache[(dt, period)] = Q
+        return Q
+
+    def predict(self, u=0) -> None:
+        """filterpy's `predict` (P = F P Fᵀ + Q after `predict_x`) with the symmetrisation
+        folded in, and without its two defensive copies of x and P per call: P is never
+        mutated in place here, so the prior is the new P itself."""
+        self.predict_x(u)
+        P = np.dot(self.F, self.P).dot(self.F.T)
+        P += self.Q
+        self.P = P = (P + P.T) * 0.5
+        self.x_prior = self.x
+        self.P_prior = P
 
     def update(self, z, HJacobian, Hx, R=None, args=(), hx_args=(), residual=np.subtract):
         """filterpy's `update` (same algebra, Joseph form, same attributes), with one change: the
@@ -170,6 +197,23 @@ class ErrorStateKF(ExtendedKalmanFilter):
         self.z = z.copy()
         self.x_post = self.x.copy()
         self.P_post = self.P.copy()
+
+    def update_pose(self, y: list[float]) -> list[float]:
+        """`update` for the pose measurement (H selects `_MEAS_IDX`, R diagonal) with the
+        error state at zero, as the multiplicative EKF keeps it between updates: the same
+        algebra and Joseph form, with the products by H and R written as column selections
+        and scalings (exact: H and R only hold ones, zeros and a diagonal), and no bookkeeping
+        copies. Returns the error-state correction K y as a list; x stays zero."""
+        P = self.P
+        PHT = P.take(_MEAS_COLS, 1)  # P Hᵀ
+        self.S = S = PHT.take(_MEAS_COLS, 0) + self.R  # H P Hᵀ + R
+        self.SI = np.linalg.inv(S)
+        self.K = K = PHT @ self.SI
+        I_KH = self._I - K @ self.H
+        P = I_KH @ P @ I_KH.T
+        P += (K * self._R_diag) @ K.T  # K R Kᵀ
+        self.P = (P + P.T) * 0.5  # symmetrised, as after every step
+        return K.dot(y).tolist()
 
     def symmetrize(self) -> None:
         P = self.P
@@ -384,8 +428,7 @@ class Ekf:
 
     def _predict(self, gyro, accel, dt_ns: int, period_ns: int) -> None:
         dt = dt_ns * 1e-9
-        self.kf.predict(u=(gyro, accel, dt, max(period_ns, dt_ns) * 1e-9))
-        self.kf.symmetrize()
+        self.kf.predict(u=(gyro, accel, dt, max(period_ns, dt_ns) * 1e-9))  # P symmetrised
 
     def _step(self, t: int, g, a, period: int) -> None:
         self._predict(g, a, t - self._t_ns, period)
@@ -411,23 +454,19 @@ class Ekf:
         if ratio > 1.0:
             self.counters.gated += 1
             return False
-        kf.update(np.array(y).reshape(6, 1), kf.hjacobian, kf.hx)  # Joseph form inside
-        self._inject()
+        self._inject(kf.update_pose(y))  # Joseph form inside
         self.counters.accepted += 1
         return True
 
-    def _inject(self) -> None:
-        kf = self.kf
-        dx = kf.x[:, 0].tolist()
-        n = kf.nom
+    def _inject(self, dx: list[float]) -> None:
+        """Move the error-state correction into the nominal state (the error stays zero)."""
+        n = self.kf.nom
         for i in range(6):
             n[i] += dx[i]
-        n[6:10] = qnormalize(qmul((n[6], n[7], n[8], n[9]), qexp(*dx[6:9])))
+        n[6:10] = qnormalize(qmul((n[6], n[7], n[8], n[9]), qexp(dx[6], dx[7], dx[8])))
         for i in range(6):
             n[10 + i] += dx[9 + i]
-        kf.x[:] = 0.0
         # The reset Jacobian I - [δθ/2]x is skipped: δθ is ~1e-3 rad, its effect ~1e-6 relative.
-        kf.symmetrize()
 
     def _reset_pose(self, p_m, q_m) -> None:
         """Take position and attitude from the pose; decorrelate them from the rest."""

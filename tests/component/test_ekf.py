@@ -406,6 +406,40 @@ def test_update_is_filterpys_update():
     assert np.allclose(kf.K, ref.K, rtol=1e-10, atol=1e-15)
 
 
+def test_update_pose_is_filterpys_update():
+    """The pose update with H and R as selections gives filterpy's Joseph-form update."""
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(15, 15))
+    P = a @ a.T * 1e-4 + np.eye(15) * 1e-6
+    y = (rng.normal(size=6) * 1e-3).tolist()
+    kf, ref = ErrorStateKF(EkfConfig(), G), ErrorStateKF(EkfConfig(), G)
+    kf.P, ref.P = P.copy(), P.copy()
+    dx = kf.update_pose(y)
+    ExtendedKalmanFilter.update(ref, np.array(y).reshape(6, 1), ref.hjacobian, ref.hx)
+    assert np.allclose(dx, ref.x[:, 0], rtol=0, atol=1e-12)
+    assert np.allclose(kf.P, (ref.P + ref.P.T) / 2, rtol=1e-12, atol=1e-18)
+    assert np.array_equal(kf.P, kf.P.T)
+    assert not kf.x.any()  # the error state stays at zero: the correction is returned
+
+
+def test_predict_is_filterpys_predict():
+    """One step with cached Q and folded symmetrisation against filterpy's predict, for the
+    IMU period and for a rewind's fraction of it (two different Q)."""
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(15, 15))
+    P = a @ a.T * 1e-4
+    kf, ref = ErrorStateKF(EkfConfig(), G), ErrorStateKF(EkfConfig(), G)
+    kf.P, ref.P = P.copy(), P.copy()
+    for dt in (0.004, 0.0013, 0.004):
+        u = ((0.01, -0.02, 0.03), (0.2, -0.1, G + 0.3), dt, 0.004)
+        kf.predict(u)
+        ExtendedKalmanFilter.predict(ref, u)
+        ref.P = (ref.P + ref.P.T) * 0.5
+        assert np.allclose(kf.P, ref.P, rtol=1e-12, atol=1e-18)
+        assert np.array_equal(kf.Q, ref.Q)
+        assert kf.nom == ref.nom
+
+
 def test_mocap_decimated_to_the_fusion_rate():
     """240 Hz frames, 120 Hz fusion: every other frame is fused, the rest counted."""
     ekf = Ekf(EkfConfig(mocap_fuse_hz=120.0), G)
