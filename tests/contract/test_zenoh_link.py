@@ -1,0 +1,337 @@
+"""The Zenoh ground link over real Zenoh sessions on loopback: the robot's GroundLink (a peer,
+with the shipped configs/zenoh robot configs and their ACL) and ground clients as
+companion-ground opens them. Random free ports; counts, never wall-clock timings."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import orjson
+import pytest
+
+from companion.adapters.zenoh import GroundLink, MissionCommand, build_config, keys, open_session
+from companion.config.params import CompanionConfig
+from companion.config.schema import load
+from companion.core.clock import MonotonicClock
+from companion.core.mailbox import Mailbox
+from companion.msgs import Header, ModeRequest, Outputs, StateEstimate, TickRecord
+
+ROOT = Path(__file__).resolve().parents[2]
+ZCONF = ROOT / "configs" / "zenoh"
+USERS = {"gcs": "op-secret", "safety": "stop-secret", "viewer": "look-secret"}
+K = keys("chatpm", "chatpm-1")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def usrpwd_dir(tmp_path):
+    """The shipped robot-peer.json5 and ground.json5 beside a credentials file."""
+    shutil.copy(ZCONF / "robot-peer.json5", tmp_path)
+    shutil.copy(ZCONF / "ground.json5", tmp_path)
+    (tmp_path / "credentials.txt").write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
+    return tmp_path
+
+
+@pytest.fixture(scope="module")
+def certs_dir(tmp_path_factory):
+    """The shipped robot-mtls.json5 and ground-mtls.json5, certificates from the shipped script
+    (robot, gcs, viewer from one CA; 'rogue' from another CA)."""
+    d = tmp_path_factory.mktemp("mtls")
+    shutil.copy(ZCONF / "robot-mtls.json5", d)
+    shutil.copy(ZCONF / "ground-mtls.json5", d)
+    script = str(ZCONF / "make-test-certs.sh")
+    subprocess.run(["sh", script, str(d / "certs"), "chatpm-1", "gcs", "viewer"], check=True,
+                   capture_output=True)
+    subprocess.run(["sh", script, str(d / "rogue"), "other", "gcs"], check=True,
+                   capture_output=True)
+    return d
+
+
+def robot_cfg(zenoh_config: Path, endpoint: str, **ground) -> CompanionConfig:
+    return load(CompanionConfig, {"tick_hz": 250, "live": {"ground": {
+        "enabled": True, "zenoh_config": str(zenoh_config), "listen": [endpoint], **ground}}})
+
+
+def ground_session(conf_file: Path, endpoint: str, **kw):
+    return open_session(build_config(conf_file, connect=[endpoint], **kw), "test ground")
+
+
+class Robot:
+    """A GroundLink served on its own event loop thread, putting into a real Mailbox."""
+
+    def __init__(self, cfg: CompanionConfig):
+        self.mailbox = Mailbox()
+        self.estops: list[str] = []
+        self.link = GroundLink(cfg, MonotonicClock(), on_estop=self.estops.append)
+        self.loop = asyncio.new_event_loop()
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._main, daemon=True)
+
+    def _main(self) -> None:
+        asyncio.set_event_loop(self.loop)
+        self.task = self.loop.create_task(self.link.run(self.mailbox.put))
+        self.loop.call_soon(self._ready.set)
+        with contextlib.suppress(asyncio.CancelledError):
+            self.loop.run_until_complete(self.task)
+
+    def __enter__(self) -> Robot:
+        self._thread.start()
+        assert self._ready.wait(10)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.loop.call_soon_threadsafe(self.task.cancel)
+        self._thread.join(10)
+        self.loop.close()
+
+    def drain(self) -> list:
+        """What the pipeline would get on the next tick (read on the loop's own thread)."""
+        fut = asyncio.run_coroutine_threadsafe(self._drain(), self.loop)
+        return fut.result(5)
+
+    async def _drain(self) -> list:
+        await asyncio.sleep(0.05)  # let call_soon_threadsafe deliveries run first
+        return self.mailbox.drain(2**62)
+
+
+def command(session, kind: str, body: dict, timeout: float = 2.0) -> dict | None:
+    for reply in session.get(K[f"cmd/{kind}"], payload=orjson.dumps(body), timeout=timeout):
+        assert reply.ok is not None, reply.err
+        return orjson.loads(reply.ok.payload.to_bytes())
+    return None
+
+
+GOOD_MISSION = {"tasks": [{"kind": "goto", "target_w": [1.0, 0.5, 1.2], "speed_mps": 0.3},
+                          {"kind": "hover", "target_w": [1.0, 0.5, 1.2], "duration_s": 2.0,
+                           "arm_q_rad": [1.0, 0.5, -0.5, 0.2]}], "id": "m1"}
+
+
+# ------------------------------------------------------------------------------ authentication
+def test_wrong_or_missing_password_gets_no_session(usrpwd_dir):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with Robot(robot_cfg(usrpwd_dir / "robot-peer.json5", ep)):
+        with pytest.raises(ConnectionError, match="no Zenoh session"):
+            ground_session(usrpwd_dir / "ground.json5", ep, user="gcs", password="wrong")
+        with pytest.raises(ConnectionError, match="no Zenoh session"):
+            ground_session(usrpwd_dir / "ground.json5", ep)  # no credentials at all
+        with pytest.raises(ConnectionError, match="no Zenoh session"):
+            ground_session(usrpwd_dir / "ground.json5", ep, user="mallory", password="x")
+        s = ground_session(usrpwd_dir / "ground.json5", ep, user="gcs", password=USERS["gcs"])
+        try:  # the right password does get one, and it is served
+            assert command(s, "mode", {"request": "hold"})["accepted"] is True
+        finally:
+            s.close()
+
+
+def test_mtls_without_a_valid_client_certificate_gets_no_session(certs_dir):
+    ep = f"tls/127.0.0.1:{free_port()}"
+    ground = certs_dir / "ground-mtls.json5"
+    with Robot(robot_cfg(certs_dir / "robot-mtls.json5", ep)) as robot:
+        conf = build_config(ground, connect=[ep])
+        for key in ("transport/link/tls/connect_certificate",
+                    "transport/link/tls/connect_private_key"):
+            conf.insert_json5(key, "null")
+        with pytest.raises(ConnectionError, match="no Zenoh session"):  # no certificate
+            open_session(conf)
+        conf = build_config(ground, connect=[ep])  # a certificate from another CA
+        conf.insert_json5("transport/link/tls/connect_certificate",
+                          orjson.dumps(str(certs_dir / "rogue" / "gcs.pem")).decode())
+        conf.insert_json5("transport/link/tls/connect_private_key",
+                          orjson.dumps(str(certs_dir / "rogue" / "gcs.key")).decode())
+        with pytest.raises(ConnectionError, match="no Zenoh session"):
+            open_session(conf)
+        s = ground_session(ground, ep)  # CN gcs from the robot's CA: an operator
+        try:
+            assert command(s, "mode", {"request": "land"})["accepted"] is True
+        finally:
+            s.close()
+        (msg,) = robot.drain()
+        assert isinstance(msg, ModeRequest) and msg.request == "land"
+
+
+def test_mtls_acl_matches_the_certificate_common_name(certs_dir):
+    ep = f"tls/127.0.0.1:{free_port()}"
+    ground = certs_dir / "ground-mtls.json5"
+    with Robot(robot_cfg(certs_dir / "robot-mtls.json5", ep)) as robot:
+        conf = build_config(ground, connect=[ep])
+        conf.insert_json5("transport/link/tls/connect_certificate",
+                          orjson.dumps(str(certs_dir / "certs" / "viewer.pem")).decode())
+        conf.insert_json5("transport/link/tls/connect_private_key",
+                          orjson.dumps(str(certs_dir / "certs" / "viewer.key")).decode())
+        s = open_session(conf)  # a session (a valid certificate) but no command rights
+        try:
+            assert command(s, "estop", {"reason": "viewer"}) is None
+        finally:
+            s.close()
+        assert robot.drain() == [] and robot.estops == []
+
+
+# ------------------------------------------------------------------------------ access control
+def test_unauthorised_key_command_is_dropped(usrpwd_dir):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with Robot(robot_cfg(usrpwd_dir / "robot-peer.json5", ep)) as robot:
+        conf = usrpwd_dir / "ground.json5"
+        viewer = ground_session(conf, ep, user="viewer", password=USERS["viewer"])
+        safety = ground_session(conf, ep, user="safety", password=USERS["safety"])
+        try:
+            # the viewer may command nothing; the safety pilot only the e-stop
+            assert command(viewer, "mode", {"request": "land"}) is None
+            assert command(viewer, "estop", {}) is None
+            assert command(safety, "mission", GOOD_MISSION) is None
+            assert command(safety, "mode", {"request": "land"}) is None
+            assert robot.drain() == []
+            assert robot.link.counters()["accepted"] == 0  # dropped before the link saw it
+            answer = command(safety, "estop", {"reason": "drill", "id": "e1"})
+            assert answer == {"accepted": True, "reason": "e-stop: landing now",
+                              "command": "estop", "id": "e1"}
+        finally:
+            viewer.close()
+            safety.close()
+        (msg,) = robot.drain()
+        assert isinstance(msg, ModeRequest) and msg.request == "land"
+        assert "drill" in msg.reason and robot.estops == [msg.reason]
+
+
+# ------------------------------------------------------------------------------ envelope
+@pytest.mark.parametrize("task, reason", [
+    ({"kind": "goto", "target_w": [5.0, 0.0, 1.0]}, "tasks[0].target_w [5.0, 0.0, 1.0] is "
+     "outside the geofence"),
+    ({"kind": "goto", "target_w": [0.0, 0.0, 1.0], "speed_mps": 2.0},
+     "tasks[0].speed_mps 2.0 is above the envelope's 0.6 m/s"),
+    ({"kind": "hover", "target_w": [0.0, 0.0, 1.0], "arm_q_rad": [0.0, 3.0, 0.0, 0.0]},
+     "tasks[0].arm_q_rad[1] 3.0 is outside joint 2's limits [-2.6, 2.6] rad"),
+    ({"kind": "circle", "center_w": [1.5, 0.0, 1.0], "radius_m": 0.8},
+     "leaves the geofence"),
+    ({"kind": "goto", "target_w": [0.0, 0.0, 1.0], "speed": 1.0}, "tasks[0].speed: unknown key"),
+])
+def test_out_of_envelope_command_is_rejected_with_its_reason(usrpwd_dir, task, reason):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with Robot(robot_cfg(usrpwd_dir / "robot-peer.json5", ep)) as robot:
+        s = ground_session(usrpwd_dir / "ground.json5", ep, user="gcs", password=USERS["gcs"])
+        try:
+            answer = command(s, "mission", {"tasks": [task], "id": "bad"})
+        finally:
+            s.close()
+        assert answer["accepted"] is False and answer["id"] == "bad"
+        assert reason in answer["reason"], answer["reason"]
+        assert robot.drain() == []
+        assert robot.link.counters()["rejected"] == 1
+
+
+# ------------------------------------------------------------------------------ delivery
+def test_accepted_commands_reach_the_mailbox(usrpwd_dir):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with Robot(robot_cfg(usrpwd_dir / "robot-peer.json5", ep)) as robot:
+        s = ground_session(usrpwd_dir / "ground.json5", ep, user="gcs", password=USERS["gcs"])
+        try:
+            a = command(s, "mission", {**GOOD_MISSION, "append": True})
+            b = command(s, "mode", {"request": "hold", "reason": "wind"})
+            c = command(s, "mode", {"request": "flip"})
+        finally:
+            s.close()
+        assert a["accepted"] and a["id"] == "m1" and b["accepted"]
+        assert c == {"accepted": False, "reason": "request 'flip' is not one of land, hold",
+                     "command": "mode", "id": ""}
+        mission, hold = robot.drain()
+        assert isinstance(mission, MissionCommand) and mission.append
+        assert [t.kind for t in mission.tasks] == ["goto", "hover"]
+        assert mission.tasks[0].target_w == (1.0, 0.5, 1.2)
+        assert mission.tasks[1].arm_q_rad == (1.0, 0.5, -0.5, 0.2)
+        assert mission.header.source == "ground" and mission.command_id == "m1"
+        assert isinstance(hold, ModeRequest) and (hold.request, hold.reason) == ("hold", "wind")
+        assert hold.header.seq > mission.header.seq
+        assert robot.estops == []
+
+
+# ------------------------------------------------------------------------------ telemetry
+def _outputs(i: int) -> Outputs:
+    h = Header(stamp_ns=i * 4_000_000, recv_ns=i * 4_000_000, seq=i, source="core")
+    est = StateEstimate(header=h, p_w=(0.1 * i, 0.0, 1.0), v_w=(0.0, 0.0, 0.0),
+                        q_wb=(1.0, 0.0, 0.0, 0.0), omega_b=(0.0, 0.0, 0.0),
+                        bias_gyro_b=(0.0, 0.0, 0.0), bias_accel_b=(0.0, 0.0, 0.0),
+                        pos_std_m=0.001, healthy=True, mocap_age_s=0.004)
+    return Outputs(setpoint=None, joint_goals=None, estimate=est, debug=None,
+                   record=TickRecord(header=h, tick=i, consumed=()))
+
+
+@pytest.mark.parametrize("telemetry_hz, ticks, expected", [(50.0, 250, 50), (40.0, 260, 41)])
+def test_telemetry_arrives_at_the_configured_rate(usrpwd_dir, telemetry_hz, ticks, expected):
+    """Counted in ticks: at 250 Hz ticks, 50 Hz is every 5th; 40 Hz is 41 in 260 ticks."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    cfg = robot_cfg(usrpwd_dir / "robot-peer.json5", ep, telemetry_hz=telemetry_hz)
+    got: dict[str, list] = {t: [] for t in ("state", "mode", "health", "errors")}
+    lock = threading.Lock()
+    complete = threading.Event()
+
+    def on_sample(sample):
+        topic = str(sample.key_expr).rsplit("/", 1)[1]
+        with lock:
+            got[topic].append(orjson.loads(sample.payload.to_bytes()))
+            if all(len(v) >= expected for v in got.values()):
+                complete.set()
+
+    with Robot(cfg) as robot:
+        s = ground_session(usrpwd_dir / "ground.json5", ep, user="viewer",
+                           password=USERS["viewer"])
+        try:
+            sub = s.declare_subscriber(K["state"].rsplit("/", 1)[0] + "/**", on_sample)
+            link = robot.link
+            for _ in range(200):  # the subscription has reached the robot
+                if all(p.matching_status.matching for p in link._pubs.values()):
+                    break
+                threading.Event().wait(0.01)
+            published = 0
+            for i in range(1, ticks + 1):
+                published += link.on_tick(i * 4_000_000, _outputs(i), "aerial", 0,
+                                          lambda i=i: {"ticks": i})
+                threading.Event().wait(0.001)  # ticks are paced in flight; DROP needs room
+            assert published == expected
+            assert complete.wait(10), {t: len(v) for t, v in got.items()}
+            threading.Event().wait(0.2)  # nothing beyond the expected count trickles in
+            sub.undeclare()
+        finally:
+            s.close()
+    assert {t: len(v) for t, v in got.items()} == dict.fromkeys(got, expected)
+    # the first publication is on the first tick where floor(k * rate / tick_hz) reaches 1
+    assert got["state"][0]["p_w"][0] == pytest.approx(0.1 * math.ceil(250 / telemetry_hz))
+    assert got["mode"][-1]["mode"] == "aerial"
+    assert got["health"][-1]["ground"]["published"] == expected - 1
+    assert got["errors"][0] == {"t_ns": got["errors"][0]["t_ns"], "count": 0, "recent": []}
+
+
+# ------------------------------------------------------------------------------ the ground CLI
+def test_ground_cli_sends_and_reports(usrpwd_dir, tmp_path):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    (tmp_path / "pw").write_text(USERS["gcs"] + "\n")
+    (tmp_path / "mission.yaml").write_text(
+        "mission:\n  - {kind: goto, target_w: [0, 0, 9]}\n")
+    cli = [sys.executable, "-m", "companion.ground_cli", "--zenoh-config",
+           str(usrpwd_dir / "ground.json5"), "--connect", ep, "--user", "gcs"]
+    with Robot(robot_cfg(usrpwd_dir / "robot-peer.json5", ep)) as robot:
+        ok = subprocess.run([*cli, "--password-file", str(tmp_path / "pw"), "land"],
+                            capture_output=True, text=True, timeout=60)
+        bad = subprocess.run([*cli, "--password-file", str(tmp_path / "pw"), "mission",
+                              str(tmp_path / "mission.yaml")],
+                             capture_output=True, text=True, timeout=60)
+        (tmp_path / "pw").write_text("wrong\n")
+        denied = subprocess.run([*cli, "--password-file", str(tmp_path / "pw"), "estop"],
+                                capture_output=True, text=True, timeout=60)
+        drained = robot.drain()
+    assert ok.returncode == 0, ok.stderr
+    assert orjson.loads(ok.stdout)["accepted"] is True
+    assert bad.returncode == 2 and "outside the geofence" in orjson.loads(bad.stdout)["reason"]
+    assert denied.returncode == 1 and "no Zenoh session" in denied.stderr
+    assert [(type(m), m.request) for m in drained] == [(ModeRequest, "land")]
