@@ -9,8 +9,11 @@ from __future__ import annotations
 from companion.config.live import LiveConfig
 from companion.config.schema import config, items, param, section
 from companion.control.arm import ArmControlConfig
+from companion.control.terrestrial import TerrestrialConfig
+from companion.control.tip import TipConfig
 from companion.control.torque_ff import Px4LoopModel
 from companion.dynamics.arm_params import ArmModelConfig
+from companion.modes.contact import ContactConfig
 
 Vec3 = tuple[float, float, float]
 
@@ -126,7 +129,10 @@ class Task:
     """One step of a mission. kind: hover (hold `target_w` for `duration_s`), goto (straight line
     to `target_w`), circle (radius `radius_m` about `center_w` in the plane normal to `axis_w`)."""
 
-    kind: str = param("hover", "", choices=("hover", "goto", "circle"), desc="what to do")
+    kind: str = param("hover", "", choices=("hover", "goto", "circle", "attach", "detach"),
+                      desc="what to do; attach: fly to `target_w` (the contact point on "
+                      "`surface`), approach along the normal until the wheels touch; detach: "
+                      "back off along the normal to the approach standoff")
     target_w: Vec3 = param((0.0, 0.0, 1.0), "m", -100.0, 100.0, "goal position")
     yaw_deg: float = param(0.0, "deg", -360.0, 360.0, "yaw to hold")
     duration_s: float = param(0.0, "s", 0.0, 3600.0, "hold time (hover) or extra dwell at the end")
@@ -147,6 +153,22 @@ class Task:
                          desc="gripper command when the task starts")
     payload_kg: float = param(-1.0, "kg", -1.0, 1.0,
                               "mass now held in the gripper (e.g. after a grasp); -1: keep")
+    surface: str = param("", "", desc="name of the surface (`surfaces`) the task works on: "
+                         "attach/detach, and a drawing task's pen")
+    tip: bool = param(False, "", desc="the task's path is the tool tip's (a pen drawing on "
+                      "`surface`); the vehicle's path and the arm's share follow from it")
+
+
+@config
+class SurfaceConfig:
+    """A flat surface the companion knows of (issue 5: told; the MHE estimates the inclination).
+    Frames as the simulator's planes: outward normal n = R_z(azimuth) R_y(inclination) e_z."""
+
+    name: str = param("surface", "", desc="what tasks call it")
+    point_w: Vec3 = param((0.0, 0.0, 0.0), "m", -100.0, 100.0, "a point on the surface, world")
+    inclination_deg: float = param(0.0, "deg", 0.0, 90.0, "gamma: 0 floor, 90 wall")
+    azimuth_deg: float = param(0.0, "deg", -180.0, 180.0,
+                               "heading of the normal's horizontal part about z_w")
 
 
 @config
@@ -154,6 +176,12 @@ class LogConfig:
     chunk_size_bytes: int = param(262144, "B", 4096, 64 * 1024 * 1024, "MCAP chunk size")
     flush_period_s: float = param(1.0, "s", 0.05, 10.0, "at most this much data lost on a crash")
     compression: str = param("zstd", "", choices=("zstd", "lz4", "none"), desc="chunk compression")
+    rotate_size_bytes: int = param(0, "B", 0, 1 << 40, "start a new file (NAME.0001.mcap, ...) "
+                                   "once one reaches this size; 0: never")
+    rotate_period_s: float = param(0.0, "s", 0.0, 1e6, "start a new file after this much log "
+                                   "time; 0: never")
+    min_free_bytes: int = param(64 << 20, "B", 0, 1 << 40, "finish the file and stop logging "
+                                "(loudly) when the disk has less free space than this")
 
 
 @config
@@ -169,6 +197,10 @@ class CompanionConfig:
     aerial: AerialConfig = section(AerialConfig, "aerial-mode controller")
     thrust: ThrustModelConfig = section(ThrustModelConfig, "thrust model")
     reference: ReferenceConfig = section(ReferenceConfig, "trajectory limits")
+    terrestrial: TerrestrialConfig = section(TerrestrialConfig, "terrestrial-mode controller")
+    contact: ContactConfig = section(ContactConfig, "approach, contact detection, detach")
+    tip: TipConfig = section(TipConfig, "whole-body tool-tip tracking (drawing)")
+    surfaces: tuple[SurfaceConfig, ...] = items(SurfaceConfig, desc="known surfaces")
     mission: tuple[Task, ...] = items(Task, desc="the tasks to fly, in order")
     log: LogConfig = section(LogConfig, "MCAP log")
     live: LiveConfig = section(LiveConfig, "the live service's links and lifecycle")

@@ -13,12 +13,16 @@ servos track it within their 20 ms lag, and the measured q̈ would be a double d
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from companion.config.schema import config, param
 from companion.dynamics.arm import ArmModel
 
 Vec4 = tuple[float, float, float, float]
+
+STREAM_FILTER_S = 0.02  # low-pass of the streamed goals' rate and acceleration
+STREAM_FIRST_DT_S = 0.004  # the first streamed goal: one tick's step from the reference
 
 
 @config
@@ -88,14 +92,35 @@ class ArmController:
         self.move: _Move | None = None
         self.gripper = cfg.gripper_open
         self.last_ik = None
+        self._stream: deque[tuple[float, JointRef]] = deque(maxlen=32)  # (t, ref), newest last
 
     def clip(self, q) -> tuple[float, ...]:
         return tuple(min(max(x, lo), hi) for x, lo, hi in zip(q, self.q_min, self.q_max,
                                                                strict=True))
 
     def go(self, t: float, q_goal, q_now) -> None:
-        start = self.ref(t).q if self.move is not None else tuple(q_now)
+        start = self.ref(t).q if self.move is not None or self._stream else tuple(q_now)
+        self._stream.clear()
         self.move = _Move(t, start, self.clip(q_goal), self.vmax, self.amax)
+
+    def stream(self, t: float, q_goal) -> JointRef:
+        """Follow a goal sent every tick (tip tracking), within the joint limits and speeds.
+        Its rate and acceleration, for the arm's wrench, are filtered differences (the goals
+        carry the estimator's noise; a raw second difference would be mostly noise)."""
+        prev = self.ref(t)
+        dt = t - self._stream[-1][0] if self._stream else STREAM_FIRST_DT_S
+        if dt <= 0.0:  # asked twice in one tick
+            return prev
+        q = tuple(p + max(-v * dt, min(v * dt, g - p))
+                  for p, g, v in zip(prev.q, self.clip(q_goal), self.vmax, strict=True))
+        k = min(1.0, dt / STREAM_FILTER_S)
+        qd = tuple(a + k * ((b - p) / dt - a) for a, b, p in zip(prev.qd, q, prev.q, strict=True))
+        qdd = tuple(a + k * ((b - p) / dt - a) for a, b, p in zip(prev.qdd, qd, prev.qd,
+                                                                     strict=True))
+        ref = JointRef(q, qd, qdd)
+        self.move = None
+        self._stream.append((t, ref))
+        return ref
 
     def go_tip_b(self, t: float, p_b, q_now) -> bool:
         """Move the tool tip to p_b (body frame); False (and no move) if unreachable."""
@@ -110,10 +135,15 @@ class ArmController:
         self.gripper = self.cfg.gripper_closed if closed else self.cfg.gripper_open
 
     def ref(self, t: float) -> JointRef:
+        if self._stream:  # the newest goal sent by t (the wrench asks for a lagged one)
+            for ts, r in reversed(self._stream):
+                if ts <= t:
+                    return r
+            return self._stream[0][1]
         if self.move is None:
             q = self.cfg.start_q_rad
             return JointRef(tuple(q), (0.0,) * len(q), (0.0,) * len(q))
         return self.move.at(t)
 
     def moving(self, t: float) -> bool:
-        return self.move is not None and t - self.move.t0 < self.move.T
+        return bool(self._stream) or (self.move is not None and t - self.move.t0 < self.move.T)

@@ -15,12 +15,15 @@ from collections.abc import Sequence
 from companion.config.params import CompanionConfig, Task
 from companion.control.aerial import AerialController
 from companion.control.arm import ArmController
+from companion.control.terrestrial import TerrestrialController
+from companion.control.tip import TipTracker
 from companion.control.torque_ff import TorqueFeedForward
 from companion.dynamics.arm import ArmModel
 from companion.dynamics.frames import qexp, qmul, qrotate, qrotate_inv, yaw_of
 from companion.estimation.ekf import Ekf
 from companion.estimation.thrust import ThrustModel
 from companion.modes import manager as modes
+from companion.modes.contact import ContactMonitor
 from companion.msgs import (
     AttitudeSample,
     AttitudeSetpoint,
@@ -37,9 +40,11 @@ from companion.msgs import (
     ServoState,
     TickRecord,
 )
-from companion.reference.trajectory import RefSample, Trajectory
+from companion.reference.mission import KnownSurface, Mission
+from companion.reference.trajectory import RefSample
 
 FAILSAFE_DESCENT_MPS = 0.3
+_ZERO = (0.0, 0.0, 0.0)
 
 
 class Pipeline:
@@ -52,10 +57,19 @@ class Pipeline:
         self.thrust = ThrustModel(cfg.thrust, cfg.vehicle, self.total_mass_kg)
         self.aerial = AerialController(cfg.aerial, cfg.vehicle)
         self.torque_ff = TorqueFeedForward(cfg.px4, cfg.vehicle.rotor_max_thrust_n)
-        self.task_index = -1
+        self.terrestrial = TerrestrialController(cfg.terrestrial, cfg.vehicle)
+        self.tip = TipTracker(cfg.tip, self.arm_model)
+        tc = cfg.terrestrial
+        self.contact = ContactMonitor(cfg.contact, tc.wheel_radius_m, tc.half_track_m)
         self.modes = modes.ModeManager(cfg.require_offboard)
-        self.trajectory: Trajectory | None = None
+        Mission(cfg)  # a mission that names an unknown surface is refused here, at start
+        self.mission: Mission | None = None
         self.mission_t0_ns: int | None = None
+        self._surface_attached: KnownSurface | None = None
+        self._entered: ModeEvent | None = None  # the last mode change
+        self._short_since: int | None = None  # the terrestrial x_r force has fallen short since
+        self._thrust_n = 0.0  # last tick's commanded thrust and arm force, for the force balance
+        self._arm_force_w: tuple[float, float, float] = _ZERO
         self.tick = 0
         self.last_t_ns: int | None = None
         self.last_imu: ImuSample | None = None
@@ -81,63 +95,213 @@ class Pipeline:
         hdr = Header(stamp_ns=t_ns, recv_ns=t_ns, seq=self.tick, source="core")
         record = TickRecord(header=hdr, tick=self.tick, consumed=consumed)
         est = self.ekf.estimate(t_ns, hdr)
-        requested = [self.modes.request(t_ns, m.request, m.reason) for m in inputs
-                     if isinstance(m, ModeRequest)]
-        event = self.modes.update(t_ns, est is not None and est.healthy, self.last_fcu)
-        events: tuple[ModeEvent, ...] = tuple(e for e in (*requested, event) if e is not None)
-        mode = self.modes.mode
+        healthy = est is not None and est.healthy
         t_m = 0.0 if self.mission_t0_ns is None else (t_ns - self.mission_t0_ns) * 1e-9
-        if est is None or mode in (modes.WAIT, modes.LANDING):
+        events: list[ModeEvent] = [e for e in (self.modes.request(t_ns, m.request, m.reason)
+                                               for m in inputs if isinstance(m, ModeRequest))
+                                   if e is not None]
+        surf = self._surface
+        touch = None
+        if est is not None and surf is not None:
+            touch = self.contact.update(t_ns, dt, est.p_w, est.q_wb, surf.n_w, surf.point_w,
+                                        self._specific_force_b(est), self.cfg.vehicle.mass_kg,
+                                        self._thrust_n, self._arm_force_w)
+        self._note(events, self.modes.update(
+            t_ns, healthy, self.last_fcu, in_contact=touch is not None and touch.in_contact,
+            thrust_exhausted=self._exhausted(t_ns), settle_s=self.cfg.contact.settle_s))
+        if est is None or self.modes.mode in (modes.WAIT, modes.LANDING):
             return Outputs(setpoint=None, joint_goals=self._joint_goals(hdr, t_m), estimate=est,
-                           debug=None, record=record, events=events)
-
-        if mode == modes.AERIAL:
-            self._learn_thrust(imu, est.bias_accel_b[2])
-            if self.trajectory is None:  # the mission starts where the estimator finds us
-                self.trajectory = Trajectory(self.cfg.mission, self.cfg.reference, est.p_w)
+                           debug=None, record=record, events=tuple(events))
+        if self.modes.mode == modes.AERIAL:
+            task = self.mission.task if self.mission is not None else None
+            if task is None or not task.tip:  # free flight only: a pen pushes back
+                self._learn_thrust(imu, est.bias_accel_b[2])
+            if self.mission is None:  # the mission starts where the estimator finds us
+                self.mission = Mission(self.cfg)
                 self.mission_t0_ns = t_ns
                 t_m = 0.0
-        if mode == modes.READY:
-            # hold where the estimator first found us, with no integrator winding up while PX4
-            # is not yet (or no longer) flying our setpoints
-            if self._hold is None or event is not None:
-                self._hold = RefSample(est.p_w, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                                       self.ref_yaw if self.trajectory else yaw_of(est.q_wb), -1)
-            ref = self._hold
-            self.aerial.reset()
-            self.torque_ff.reset()
-        elif mode == modes.FAILSAFE:
-            ref = RefSample(est.p_w, (0.0, 0.0, -FAILSAFE_DESCENT_MPS), (0.0, 0.0, 0.0),
-                            self.ref_yaw, -1)
-            if event:
-                self.aerial.reset()
-                self.arm.go(t_m, self.cfg.arm_control.failsafe_q_rad, self._q_now(t_m))
-        else:
-            ref = self.trajectory.sample(t_m)
-            self.ref_yaw = ref.yaw
-            if ref.task != self.task_index:
-                self.task_index = ref.task
-                self._start_task(self.cfg.mission[ref.task], t_m)
+                self._next_task(t_m, est.p_w, events)
+        sample = self._sequence(t_ns, t_m, est, events)
+        mode = self.modes.mode
+        ref, tip = self._reference(mode, est, sample, t_m, events)
 
         f0_w, n0_b = self._arm_wrench(est, t_m)
+        tip_goal_b = (math.nan,) * 3
+        tip_ref = (math.nan,) * 3
+        if tip is not None and mode in (modes.AERIAL, modes.TERRESTRIAL):
+            tip_ref = tip[0]
+            f0_w, n0_b, tip_goal_b = self._track_tip(t_m, est, ref, sample, f0_w, n0_b)
         if self.cfg.aerial.compensate_arm:
             mass, arm_force_w = self.cfg.vehicle.mass_kg, f0_w
         else:  # the arm as a rigid mass: its weight, none of its dynamics
             mass, arm_force_w = self.total_mass_kg, (0.0, 0.0, 0.0)
-        q_sp, thrust_n, force_w = self.aerial.update(dt, est.p_w, est.v_w, ref, mass,
-                                                     arm_force_w)
+        info = None
+        if mode in modes.ON_SURFACE:
+            q_sp, thrust_n, info = self.terrestrial.update(
+                dt, est.p_w, est.v_w, est.q_wb, ref, surf.surface, arm_force_w, n0_b, mass)
+            force_w, torque_b = info.force_w, info.arm_torque_ff_b
+            self._shortfall(t_ns, info.shortfall_n)
+        else:
+            q_sp, thrust_n, force_w = self.aerial.update(dt, est.p_w, est.v_w, ref, mass,
+                                                         arm_force_w)
+            torque_b = n0_b
         if self.cfg.aerial.compensate_arm and self.cfg.aerial.compensate_arm_torque:
-            q_sp = qmul(q_sp, qexp(*self.torque_ff.update(dt, n0_b)))
+            q_sp = qmul(q_sp, qexp(*self.torque_ff.update(dt, torque_b)))
         u = self.thrust.to_normalized(thrust_n)
         self.thrust.command(u, dt)
+        self._thrust_n, self._arm_force_w = self.thrust.to_newtons(u), arm_force_w
         setpoint = AttitudeSetpoint(header=hdr, q_wb=q_sp, thrust=u, thrust_n=thrust_n)
-        debug = ControlDebug(header=hdr, mode=mode, p_ref_w=ref.p_w, v_ref_w=ref.v_w,
-                             a_ref_w=ref.a_w, yaw_ref=ref.yaw, force_w=force_w,
-                             arm_force_w=f0_w, arm_torque_b=n0_b,
-                             hover_thrust=self.thrust.hover_thrust,
-                             thrust_scale=self.thrust.scale)
+        nan = math.nan
+        debug = ControlDebug(
+            header=hdr, mode=mode, p_ref_w=ref.p_w, v_ref_w=ref.v_w, a_ref_w=ref.a_w,
+            yaw_ref=ref.yaw, force_w=force_w, arm_force_w=f0_w, arm_torque_b=n0_b,
+            hover_thrust=self.thrust.hover_thrust, thrust_scale=self.thrust.scale,
+            tip_ref_w=tip_ref, tip_goal_b=tip_goal_b,
+            rim_gap_m=touch.gap_m if touch else nan, contact_push_n=touch.push_n if touch else nan,
+            normal_force_n=info.normal_force_n if info else nan,
+            heading_rad=info.alpha_rad if info else nan,
+            heading_sp_rad=info.alpha_sp_rad if info else nan,
+            thrust_shortfall_n=info.shortfall_n if info else nan)
         return Outputs(setpoint=setpoint, joint_goals=self._joint_goals(hdr, t_m), estimate=est,
-                       debug=debug, record=record, events=events)
+                       debug=debug, record=record, events=tuple(events))
+
+    # ------------------------------------------------------------------------------ the mission
+    def _note(self, events: list[ModeEvent], ev: ModeEvent | None) -> None:
+        """Keep a mode event; a mode's entry resets what must start afresh in it."""
+        if ev is None:
+            return
+        events.append(ev)
+        if ev.mode in (modes.CONTACT, modes.FAILSAFE_ATTACHED):
+            self.terrestrial.reset()
+            self.torque_ff.reset()
+        if ev.mode == modes.FAILSAFE_HOLD or (ev.mode in modes.FLYING
+                                              and ev.previous in modes.ON_SURFACE):
+            self.aerial.reset()
+            self.torque_ff.reset()
+        self._entered = ev
+        self._hold = None
+
+    def _request(self, t_ns: int, events: list[ModeEvent], what: str, reason: str = "") -> None:
+        self._note(events, self.modes.request(t_ns, what, reason))
+
+    def _next_task(self, t_m: float, p_w, events: list[ModeEvent]) -> None:
+        task = self.mission.start_next(t_m, p_w)
+        if task is None:
+            return
+        self._start_task(task, t_m)
+        if task.kind == "attach":
+            self._request(self.last_t_ns, events, "attach",
+                          f"task {self.mission.index}: attach to {task.surface}")
+            self._surface_attached = self.mission.surface_of()
+        elif task.kind == "detach":
+            self._request(self.last_t_ns, events, "detach",
+                          f"task {self.mission.index}: detach from {task.surface}")
+        if task.kind == "attach":
+            self.contact.reset()
+
+    def _sequence(self, t_ns: int, t_m: float, est, events: list[ModeEvent]):
+        """Advance the mission on its tasks' ends: time, or the contact the modes report."""
+        m = self.mission
+        if m is None:
+            return None
+        mode = self.modes.mode
+        if mode == modes.FAILSAFE_HOLD:
+            return m.sample(t_m)
+        task = m.task
+        s = m.sample(t_m)
+        if task is not None and task.kind == "attach":
+            if mode == modes.TERRESTRIAL:  # settled on the surface: plan from here
+                self._next_task(t_m, est.p_w, events)
+                return m.sample(t_m)
+            timeout = m.t0 + m.t_end + self.cfg.contact.approach_timeout_s
+            if mode == modes.APPROACH and t_m >= timeout:
+                self._request(t_ns, events, "attach_failed")
+            return s
+        if task is not None and task.kind == "detach" and s.task_over and mode == modes.DETACH:
+            self._request(t_ns, events, "detached", "backed off the surface")
+        if s.task_over and not m.done and mode not in (modes.CONTACT, modes.FAILSAFE_ATTACHED,
+                                                       modes.DETACH):
+            self._next_task(t_m, m.end_w, events)
+            s = m.sample(t_m)
+        return s
+
+    def _reference(self, mode: str, est, sample, t_m: float, events):
+        """The vehicle's reference for the mode, and the tip's on a drawing task."""
+        if mode == modes.READY:
+            # hold where the estimator first found us, with no integrator winding up while PX4
+            # is not yet (or no longer) flying our setpoints
+            if self._hold is None:
+                self._hold = RefSample(est.p_w, _ZERO, _ZERO,
+                                       self.ref_yaw if self.mission else yaw_of(est.q_wb), -1)
+            self.aerial.reset()
+            self.torque_ff.reset()
+            return self._hold, None
+        if mode == modes.FAILSAFE:
+            if self._hold is None:  # on entry
+                self._hold = est.p_w
+                self.aerial.reset()
+                self.arm.go(t_m, self.cfg.arm_control.failsafe_q_rad, self._q_now(t_m))
+            return RefSample(est.p_w, (0.0, 0.0, -FAILSAFE_DESCENT_MPS), _ZERO,
+                             self.ref_yaw, -1), None
+        if mode in (modes.FAILSAFE_HOLD, modes.CONTACT, modes.FAILSAFE_ATTACHED):
+            if self._hold is None:  # on entry: where we are (clear of the surface if off it)
+                p = est.p_w
+                surf = self._surface_attached
+                if mode == modes.FAILSAFE_HOLD:
+                    if surf is not None:
+                        p = tuple(p[i] + self.cfg.contact.standoff_m * surf.n_w[i]
+                                  for i in range(3))
+                    self.arm.go(t_m, self.cfg.arm_control.failsafe_q_rad, self._q_now(t_m))
+                self._hold = RefSample(p, _ZERO, _ZERO, self.ref_yaw, -1)
+            return self._hold, None
+        self.ref_yaw = sample.ref.yaw
+        return sample.ref, sample.tip
+
+    @property
+    def _surface(self):
+        """The surface the vehicle works on now: the task's, or the one it is attached to."""
+        if self.modes.mode in modes.ON_SURFACE or self.modes.mode in (
+                modes.DETACH, modes.FAILSAFE_HOLD):
+            return self._surface_attached
+        return self.mission.surface_of() if self.mission is not None else None
+
+    def _exhausted(self, t_ns: int) -> bool:
+        return (self._short_since is not None and
+                t_ns - self._short_since >= self.cfg.contact.shortfall_s * 1e9)
+
+    def _shortfall(self, t_ns: int, shortfall_n: float) -> None:
+        if shortfall_n > self.cfg.contact.shortfall_n and self.modes.mode == modes.TERRESTRIAL:
+            if self._short_since is None:
+                self._short_since = t_ns
+        else:
+            self._short_since = None
+
+    def _specific_force_b(self, est):
+        a = self.last_imu.accel_b if self.last_imu is not None else (0.0, 0.0, 0.0)
+        b = est.bias_accel_b
+        return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+    def _track_tip(self, t_m: float, est, ref, sample, f0_w, n0_b):
+        """Arm goals that put the pen on the figure for the estimated vehicle, and the pen's
+        push fed to the vehicle's controllers with the arm's reaction."""
+        tc = self.cfg.tip
+        ahead = self.mission.sample(t_m + tc.lead_s).tip or sample.tip
+        n = sample.surface.n_w
+        if tc.correct:
+            goal = self.tip.update(est.p_w, est.v_w, est.q_wb, est.omega_b, ahead[0], n,
+                                   self._q_now(t_m))
+        else:  # the vehicle's reference in place of its estimate: the arm does not correct
+            goal = self.tip.update(ref.p_w, ref.v_w, est.q_wb, (0.0, 0.0, 0.0), ahead[0], n,
+                                   self._q_now(t_m))
+        self.arm.stream(t_m, goal.q)
+        f = tc.pen_force_n
+        pen_w = (f * n[0], f * n[1], f * n[2])
+        pen_b = qrotate_inv(est.q_wb, pen_w)
+        r = goal.p_b
+        n_pen = (r[1] * pen_b[2] - r[2] * pen_b[1], r[2] * pen_b[0] - r[0] * pen_b[2],
+                 r[0] * pen_b[1] - r[1] * pen_b[0])
+        return ((f0_w[0] + pen_w[0], f0_w[1] + pen_w[1], f0_w[2] + pen_w[2]),
+                (n0_b[0] + n_pen[0], n0_b[1] + n_pen[1], n0_b[2] + n_pen[2]), goal.p_b)
 
     # ------------------------------------------------------------------------------ the arm
     @property
@@ -190,10 +354,13 @@ class Pipeline:
         return JointGoals(header=hdr, q=j.q, qd=j.qd, gripper=grip)
 
     @property
+    def task_index(self) -> int:
+        return self.mission.index if self.mission is not None else -1
+
+    @property
     def mission_done(self) -> bool:
-        if self.trajectory is None or self.last_t_ns is None:
-            return False
-        return (self.last_t_ns - self.mission_t0_ns) * 1e-9 >= self.trajectory.t_end
+        m = self.mission
+        return m is not None and (m.done or self.modes.mode == modes.FAILSAFE_HOLD)
 
     # ------------------------------------------------------------------------------ inputs
     def _learn_thrust(self, imu: list[ImuSample], bias_z: float) -> None:

@@ -18,6 +18,7 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # w, x, y, z
 
 _msg = dataclass(frozen=True, slots=True, kw_only=True)
+NAN = float("nan")
 
 
 @_msg
@@ -139,6 +140,14 @@ class ControlDebug:
     arm_torque_b: Vec3  # torque of the arm on the vehicle about the body origin, body axes, N m
     hover_thrust: float  # learnt normalised hover thrust
     thrust_scale: float  # learnt newtons-per-unit-thrust correction (1.0 = nominal map)
+    tip_ref_w: Vec3 = (NAN, NAN, NAN)  # the pen's reference on a drawing task, m (else NaN)
+    tip_goal_b: Vec3 = (NAN, NAN, NAN)  # tip target sent to the arm, body frame, m
+    rim_gap_m: float = NAN  # the wheel rims' distance from the task's surface (estimate), m
+    contact_push_n: float = NAN  # the surface's push along its normal, force balance, N
+    normal_force_n: float = NAN  # terrestrial: the normal force the controller plans, N
+    heading_rad: float = NAN  # terrestrial: heading on the surface (alpha), rad
+    heading_sp_rad: float = NAN  # terrestrial: its setpoint (eq. 17), rad
+    thrust_shortfall_n: float = NAN  # terrestrial: x_r force it could not produce, N
 
 
 @_msg

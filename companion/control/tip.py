@@ -1,0 +1,82 @@
+"""Whole-body tool-tip tracking: the vehicle carries the arm near the figure, the arm closes the
+loop on the tip.
+
+Why this split (issue 5, "whole-body tip tracking"): the vehicle's position is the slow, coarse
+actuator (centimetres of error in flight, a nonholonomic unicycle on a surface), the arm the fast,
+fine one (servo loops of 20 ms, encoders of 0.09 deg, 0.27 m of reach). So the vehicle flies or
+rolls a path that keeps the figure inside the arm's workspace (companion/reference/mission.py),
+and every tick the arm is sent to the joint angles that put the tip on the figure *for the
+vehicle where the estimator says it is*: the vehicle's tracking error drops out of the drawing
+up to the estimator's error, the servo lag and the arm's reach. The lag is met by aiming at the
+pose predicted `lead_s` ahead (constant velocity and body rate), where the servos will be when
+they get there.
+
+The pen presses `press_m` into the surface (a position-servoed arm against a stiff surface: the
+press sets the force); the surface's push on the pen, `pen_force_n` along the normal, is fed to
+the vehicle's controllers with the arm's reaction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.config.schema import config, param
+from companion.dynamics.arm import ArmModel
+from companion.dynamics.frames import Quat, Vec3, qexp, qmul, qrotate_inv
+
+
+@config
+class TipConfig:
+    press_m: float = param(0.0003, "m", 0.0, 0.01,
+                           "how far the pen is aimed into the surface (sets its force)")
+    pen_force_n: float = param(2.0, "N", 0.0, 30.0,
+                               "expected push of the surface on the pen, along the normal "
+                               "(fed forward to the vehicle's controllers)")
+    lead_s: float = param(0.025, "s", 0.0, 0.2,
+                          "aim at the vehicle pose predicted this far ahead (servo lag + bus)")
+    correct: bool = param(True, "", desc="close the loop on the tip with the arm (false: the "
+                          "arm holds the nominal pose, the vehicle alone draws)")
+    aerial_standoff_m: float = param(0.03, "m", 0.0, 0.3,
+                                     "drawing in flight: the wheel rims stay this far off the "
+                                     "surface")
+    max_heading_deg: float = param(35.0, "deg", 0.0, 90.0,
+                                   "drawing on a surface: the vehicle's path keeps its heading "
+                                   "within this of the uphill direction (on a wall, a sideways "
+                                   "heading would hang the weight on the wheels' side friction)")
+
+
+@dataclass(frozen=True, slots=True)
+class TipGoal:
+    q: tuple[float, ...]
+    p_b: Vec3  # the tip target in the body frame (at the predicted pose)
+    error_m: float  # IK residual: > 0 when the target is out of reach
+
+
+class TipTracker:
+    def __init__(self, cfg: TipConfig, model: ArmModel):
+        self.cfg = cfg
+        self.model = model
+        self.q: np.ndarray | None = None
+        self.out_of_reach = 0  # ticks whose target the arm could not reach
+
+    def reset(self) -> None:
+        self.q = None
+
+    def update(self, p_w: Vec3, v_w: Vec3, q_wb: Quat, omega_b: Vec3, tip_w: Vec3,
+               n_w: Vec3, q_now) -> TipGoal:
+        """Joint goals putting the tip at `tip_w` (on the surface of normal `n_w`, pressed in
+        by `press_m`) for the vehicle predicted `lead_s` ahead of the estimate."""
+        c = self.cfg
+        L = c.lead_s
+        p_pred = tuple(p_w[i] + v_w[i] * L for i in range(3))
+        q_pred = qmul(q_wb, qexp(omega_b[0] * L, omega_b[1] * L, omega_b[2] * L))
+        target = tuple(tip_w[i] - c.press_m * n_w[i] - p_pred[i] for i in range(3))
+        p_b = qrotate_inv(q_pred, target)
+        q0 = self.q if self.q is not None else np.asarray(q_now, dtype=float)
+        res = self.model.ik_tip_b(p_b, q0=q0, tol_m=2e-6, max_iter=12, restarts=0)
+        if not res.reached:
+            self.out_of_reach += 1
+        self.q = np.asarray(res.q, dtype=float)
+        return TipGoal(tuple(float(x) for x in res.q), p_b, float(res.error_m))

@@ -1,0 +1,260 @@
+"""The mission as a sequence of tasks, each planned when it starts.
+
+Free-flight tasks end on time; `attach` ends when the mode manager confirms contact (an event,
+not a time), so each task's segments are laid out from where the previous one ended, at the
+moment it starts. A task's sample gives the vehicle's reference and, for a drawing task
+(`tip: true`), the tool tip's.
+
+Drawing (whole-body split, see companion/control/tip.py): the task's path is the tip's, on the
+named surface. In flight the vehicle follows it at the wheel radius plus `aerial_standoff_m` off
+the surface, facing it. On the surface the vehicle is a unicycle whose heading must stay within
+`max_heading_deg` of uphill (on a wall, a sideways heading hangs the weight on the wheels' side
+friction: mg / mu_s = 39 N of normal force, 0.9 of the maximum thrust). Its path keeps the tip's
+uphill coordinate z and narrows the across coordinate y to a lens, y_v = sign(y) min(|y|, L(z)),
+L = A (1 - (z/h)^2)^2 on the figure's half height h: vertical tangents at the top and bottom (the
+vehicle stops and rolls back without turning), slope at most 8 A / (3 sqrt(3) h), which sets A
+from the heading limit. The arm covers the rest, y - y_v (at most 9 cm for the 0.15 m circle,
+inside the arm's +-10 cm across the body at the wheels' distance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from companion.config.params import CompanionConfig, SurfaceConfig, Task
+from companion.config.schema import ConfigError
+from companion.dynamics.rolling import Surface
+from companion.reference.trajectory import RefSample, _Circle, _Hold, _Line
+
+Vec3 = tuple[float, float, float]
+_ZERO: Vec3 = (0.0, 0.0, 0.0)
+_LENS_SLOPE = 8.0 / (3.0 * math.sqrt(3.0))  # max of |d/dx (1 - x^2)^2| on [-1, 1]
+_FD_S = 0.002  # central differences of the lens path
+
+
+def _add(a: Vec3, b: Vec3, k: float = 1.0) -> Vec3:
+    return (a[0] + k * b[0], a[1] + k * b[1], a[2] + k * b[2])
+
+
+def _dot(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@dataclass(frozen=True, slots=True)
+class KnownSurface:
+    name: str
+    point_w: Vec3
+    surface: Surface
+
+    @classmethod
+    def from_config(cls, s: SurfaceConfig) -> KnownSurface:
+        return cls(s.name, s.point_w, Surface(math.radians(s.inclination_deg),
+                                              math.radians(s.azimuth_deg)))
+
+    @property
+    def n_w(self) -> Vec3:
+        return self.surface.normal_w
+
+    def facing_yaw(self) -> float:
+        """Yaw that points x_b into the surface (heading uphill once on it)."""
+        n = self.n_w
+        return math.atan2(-n[1], -n[0]) if math.hypot(n[0], n[1]) > 1e-9 else 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class MissionSample:
+    ref: RefSample  # the vehicle's reference
+    tip: tuple[Vec3, Vec3, Vec3] | None  # the tip's (p, v, a) on a drawing task
+    task: int
+    surface: KnownSurface | None  # the surface the task works on
+    task_over: bool  # the task's planned motion has ended
+
+
+class _Lens:
+    """The vehicle's path on the surface for a tip path (module docstring)."""
+
+    def __init__(self, tip_seg, centre: Vec3, surf: KnownSurface, half_height: float,
+                 max_heading_rad: float, offset: Vec3):
+        self.tip, self.c, self.offset = tip_seg, centre, offset
+        self.up, self.across = surf.surface.uphill_w, surf.surface.across_w
+        self.h = half_height
+        self.A = math.tan(max_heading_rad) * half_height / _LENS_SLOPE
+        self.duration = tip_seg.duration
+
+    def _p(self, tau: float) -> Vec3:
+        p = self.tip.at(tau)[0]
+        d = (p[0] - self.c[0], p[1] - self.c[1], p[2] - self.c[2])
+        z, y = _dot(d, self.up), _dot(d, self.across)
+        x = min(1.0, abs(z) / self.h)
+        lim = self.A * (1.0 - x * x) ** 2
+        y_v = math.copysign(min(abs(y), lim), y)
+        return _add(_add(p, self.across, y_v - y), self.offset)
+
+    def at(self, tau: float):
+        e = _FD_S
+        p0, pm, pp = self._p(tau), self._p(tau - e), self._p(tau + e)
+        v = tuple((b - a) / (2 * e) for a, b in zip(pm, pp, strict=True))
+        a = tuple((b - 2 * c + m) / (e * e) for m, c, b in zip(pm, p0, pp, strict=True))
+        return p0, v, a
+
+
+class _Offset:
+    """A tip path carried at a fixed offset (drawing in flight)."""
+
+    def __init__(self, seg, offset: Vec3):
+        self.seg, self.offset, self.duration = seg, offset, seg.duration
+
+    def at(self, tau: float):
+        p, v, a = self.seg.at(tau)
+        return _add(p, self.offset), v, a
+
+
+class Mission:
+    def __init__(self, cfg: CompanionConfig):
+        self.cfg = cfg
+        self.tasks = cfg.mission
+        self.surfaces = {s.name: KnownSurface.from_config(s) for s in cfg.surfaces}
+        problems = []
+        attached = False
+        self.on_surface: list[bool] = []  # is the vehicle on a surface during task i
+        for i, t in enumerate(self.tasks):
+            if t.surface and t.surface not in self.surfaces:
+                problems.append(f"mission[{i}].surface: {t.surface!r} is not in `surfaces` "
+                                f"({', '.join(self.surfaces) or 'none'})")
+            if (t.kind in ("attach", "detach") or t.tip) and not t.surface:
+                problems.append(f"mission[{i}].surface: a {'tip' if t.tip else t.kind} task "
+                                "needs a surface")
+            if t.kind == "attach":
+                if attached:
+                    problems.append(f"mission[{i}]: attach while already attached")
+                attached = True
+            self.on_surface.append(attached and t.kind != "attach")
+            if t.kind == "detach":
+                if not attached:
+                    problems.append(f"mission[{i}]: detach while not attached")
+                attached = False
+        if problems:
+            raise ConfigError(problems)
+        self.index = -1
+        self.t0 = 0.0
+        self._segs: list[tuple[float, object, float]] = []
+        self._tip_segs: list[tuple[float, object]] = []
+        self.end_w: Vec3 = _ZERO
+        self.t_end = 0.0
+        self.done = False
+
+    # ------------------------------------------------------------------------------ sequencing
+    def start_next(self, t: float, p_w: Vec3) -> Task | None:
+        """Start the next task at mission time t from `p_w`; None when the mission is over."""
+        self.index += 1
+        if self.index >= len(self.tasks):
+            self.done = True
+            self.index = len(self.tasks) - 1
+            self._segs = [(0.0, _Hold(p_w, 0.0), self._segs[-1][2] if self._segs else 0.0)]
+            self._tip_segs = []
+            self.t0, self.t_end = t, 0.0
+            return None
+        task = self.tasks[self.index]
+        self.t0 = t
+        self._plan(task, p_w)
+        return task
+
+    @property
+    def task(self) -> Task | None:
+        return self.tasks[self.index] if 0 <= self.index < len(self.tasks) else None
+
+    def surface_of(self, i: int | None = None) -> KnownSurface | None:
+        i = self.index if i is None else i
+        if not 0 <= i < len(self.tasks):
+            return None
+        return self.surfaces.get(self.tasks[i].surface)
+
+    def sample(self, t: float) -> MissionSample:
+        tau = t - self.t0
+        p, v, a, yaw = self._at(self._segs, tau)
+        tip = None
+        if self._tip_segs and not self.done and tau >= self._tip_segs[0][0]:
+            t0, seg = self._tip_segs[0]
+            tip = seg.at(min(tau - t0, seg.duration))
+        over = self.done or tau >= self.t_end
+        if over:
+            v, a = _ZERO, _ZERO
+        return MissionSample(RefSample(p, v, a, yaw, self.index), tip, self.index,
+                             None if self.done else self.surface_of(), over)
+
+    @staticmethod
+    def _at(segs, tau: float):
+        t0, seg, yaw = segs[0]
+        for s in segs:
+            if s[0] <= tau:
+                t0, seg, yaw = s
+        p, v, a = seg.at(min(tau - t0, seg.duration))
+        return p, v, a, yaw
+
+    # ------------------------------------------------------------------------------ planning
+    def _plan(self, task: Task, p: Vec3) -> None:
+        lim, cc = self.cfg.reference, self.cfg.contact
+        r_wh = self.cfg.terrestrial.wheel_radius_m
+        vmax = min(task.speed_mps or lim.max_speed_mps, lim.max_speed_mps)
+        amax = lim.max_accel_mps2
+        yaw = math.radians(task.yaw_deg)
+        surf = self.surfaces.get(task.surface)
+        self._segs, self._tip_segs = [], []
+        self.t_end = 0.0
+
+        def add(seg, y=yaw, tip_seg=None):
+            self._segs.append((self.t_end, seg, y))
+            if tip_seg is not None:
+                self._tip_segs.append((self.t_end, tip_seg))
+            self.t_end += seg.duration
+
+        if task.kind == "attach":
+            n = surf.n_w
+            y = surf.facing_yaw() if surf.surface.gamma_rad > 1e-6 else yaw
+            touch = _add(task.target_w, n, r_wh)  # body origin with the rims on the surface
+            standoff = _add(touch, n, cc.standoff_m)
+            if math.dist(p, standoff) > 1e-3:
+                add(_Line(p, standoff, vmax, amax), y)
+            add(_Line(standoff, _add(touch, n, -cc.approach_press_m), cc.approach_speed_mps,
+                      amax), y)
+            p = _add(touch, n, -cc.approach_press_m)
+        elif task.kind == "detach":
+            n = surf.n_w
+            away = _add(p, n, cc.standoff_m)
+            add(_Line(p, away, cc.approach_speed_mps * 2.0, amax), surf.facing_yaw())
+            p = away
+        elif task.tip:
+            self._plan_tip(task, p, surf, vmax, amax, add)
+            p = self._segs[-1][1].at(self._segs[-1][1].duration)[0]
+        elif task.kind == "circle":
+            seg = _Circle(task.center_w, task.radius_m, task.axis_w, task.turns, vmax, amax)
+            if math.dist(p, seg.start) > 1e-3:
+                add(_Line(p, seg.start, lim.max_speed_mps, amax))
+            add(seg)
+            p = seg.at(seg.duration)[0]
+        elif task.kind == "goto" or math.dist(p, task.target_w) > 1e-3:
+            add(_Line(p, task.target_w, vmax, amax))
+            p = task.target_w
+        if task.duration_s > 0:
+            add(_Hold(p, task.duration_s), self._segs[-1][2] if self._segs else yaw)
+        if not self._segs:
+            add(_Hold(p, 0.0))
+        self.end_w = p
+
+    def _plan_tip(self, task: Task, p: Vec3, surf: KnownSurface, vmax, amax, add) -> None:
+        """A drawing: the tip's circle on the surface, the vehicle's path from it."""
+        tc, r_wh = self.cfg.tip, self.cfg.terrestrial.wheel_radius_m
+        n = surf.n_w
+        tip = _Circle(task.center_w, task.radius_m, n, task.turns, vmax, amax)
+        if self.on_surface[self.index]:
+            veh = _Lens(tip, task.center_w, surf, task.radius_m,
+                        math.radians(tc.max_heading_deg), tuple(r_wh * x for x in n))
+        else:
+            veh = _Offset(tip, tuple((r_wh + tc.aerial_standoff_m) * x for x in n))
+        y = surf.facing_yaw()
+        start = veh.at(0.0)[0]
+        if math.dist(p, start) > 1e-3:  # to the figure's start, the pen along (not drawing)
+            lead = _Line(p, start, vmax, amax)
+            add(lead, y)
+        add(veh, y, tip_seg=tip)
