@@ -202,17 +202,17 @@ class SimArm:
     # ------------------------------------------------------------------------------ feedback
     def sample(self, t_ns: int) -> ServoState:
         """The bus cycle's reading at t_ns: encoder ticks of the output plus noise."""
-        u = self._u
         res = self.tick_rad
         n = self.noise_ticks
         span = 2 * n + 1
+        draws = self._u.take(N_JOINTS + 1)  # one per encoder, then the bus jitter
         qs = []
         qds = []
-        for s in self.servos:
-            noise = min(int(u() * span), span - 1) - n
+        for s, x in zip(self.servos, draws, strict=False):
+            noise = min(int(x * span), span - 1) - n
             qs.append((round(s.q / res) + noise) * res)
             qds.append(round(s.qd / res) * res)
-        recv = t_ns + round(self.latency_ns + (2.0 * u() - 1.0) * self.jitter_ns)
+        recv = t_ns + round(self.latency_ns + (2.0 * draws[N_JOINTS] - 1.0) * self.jitter_ns)
         self.seq += 1
         return ServoState(header=Header(stamp_ns=t_ns, recv_ns=recv, seq=self.seq,
                                         source="servo"),

@@ -29,6 +29,22 @@ class _Stream:
         self._i += 1
         return x
 
+    def take(self, k: int) -> list[float]:
+        """The next k samples as a list: the same numbers k calls would give, for one call's
+        cost (a sensor sample needs up to a dozen)."""
+        i = self._i
+        j = i + k
+        buf = self._buf
+        if j <= len(buf):
+            self._i = j
+            return buf[i:j]
+        if k > BLOCK:
+            raise ValueError(f"take({k}): at most {BLOCK} samples at a time")
+        head = buf[i:]  # the rest of this block, then the start of the next
+        self._buf = buf = self._draw(BLOCK).tolist()
+        self._i = k - len(head)
+        return head + buf[:self._i]
+
 
 class Normals(_Stream):
     """Standard normal samples."""

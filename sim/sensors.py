@@ -45,20 +45,27 @@ class Imu:
         self.seq = 0
 
     def sample(self, t_ns: int, veh: Vehicle) -> ImuSample:
-        n = self._n
+        # one draw of the 12 normals, in the order of the per-axis loop they stand for:
+        # (gyro bias step, accel bias step) per axis, then gyro noise, then accel noise
+        n = self._n.take(12)
         bg, ba = self.bg, self.ba
-        for i in range(3):
-            bg[i] += self.g_rw * n()
-            ba[i] += self.a_rw * n()
+        g_rw, a_rw = self.g_rw, self.a_rw
+        bg[0] += g_rw * n[0]
+        ba[0] += a_rw * n[1]
+        bg[1] += g_rw * n[2]
+        ba[1] += a_rw * n[3]
+        bg[2] += g_rw * n[4]
+        ba[2] += a_rw * n[5]
         f, w = veh.imu_average()
         gs, as_ = self.g_sigma, self.a_sigma
         self.seq += 1
         return ImuSample(
             header=Header(stamp_ns=t_ns, recv_ns=t_ns + self._link.delay_ns(), seq=self.seq,
                           source="px4.imu"),
-            gyro_b=(w[0] + bg[0] + gs * n(), w[1] + bg[1] + gs * n(), w[2] + bg[2] + gs * n()),
-            accel_b=(f[0] + ba[0] + as_ * n(), f[1] + ba[1] + as_ * n(),
-                     f[2] + ba[2] + as_ * n()))
+            gyro_b=(w[0] + bg[0] + gs * n[6], w[1] + bg[1] + gs * n[7],
+                    w[2] + bg[2] + gs * n[8]),
+            accel_b=(f[0] + ba[0] + as_ * n[9], f[1] + ba[1] + as_ * n[10],
+                     f[2] + ba[2] + as_ * n[11]))
 
 
 class Px4Attitude:
@@ -71,17 +78,23 @@ class Px4Attitude:
         self.b = self.sigma * math.sqrt(1.0 - self.a * self.a)
         self._n = normals
         self.err = [self.sigma * normals() for _ in range(3)]
+        self._q_err = qexp(*self.err)  # changes only when the error advances (250 Hz)
         self._link = link
         self.seq = 0
 
     def advance(self) -> None:
         e = self.err
-        for i in range(3):
-            e[i] = self.a * e[i] + self.b * self._n()
+        a, b = self.a, self.b
+        n0, n1, n2 = self._n.take(3)
+        e[0] = a * e[0] + b * n0
+        e[1] = a * e[1] + b * n1
+        e[2] = a * e[2] + b * n2
+        self._q_err = qexp(e[0], e[1], e[2])
 
     def q_est(self, veh: Vehicle):
-        e = self.err
-        return qmul(veh.q, qexp(e[0], e[1], e[2]))
+        """What PX4's estimator reports now: the truth with the current error (read by the
+        FCU emulation at 400 Hz as well)."""
+        return qmul(veh.q, self._q_err)
 
     def sample(self, t_ns: int, veh: Vehicle) -> AttitudeSample:
         self.advance()
@@ -139,6 +152,7 @@ class Mocap:
         p = veh.body_origin_w()
         s = self.pos_sigma
         a = self.att_sigma
-        q = qmul(veh.q, qexp(a * n(), a * n(), a * n()))
+        n0, n1, n2, n3, n4, n5 = n.take(6)  # attitude noise, then position noise
+        q = qmul(veh.q, qexp(a * n0, a * n1, a * n2))
         return MocapPose(header=header, body_id=self.body_id,
-                         p_w=(p[0] + s * n(), p[1] + s * n(), p[2] + s * n()), q_wb=q, valid=True)
+                         p_w=(p[0] + s * n3, p[1] + s * n4, p[2] + s * n5), q_wb=q, valid=True)

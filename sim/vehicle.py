@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from companion.dynamics.frames import qmul, qnormalize, qrotate, qrotate_inv
+from companion.dynamics.frames import qrotate, qrotate_inv
 from sim.noise import Normals
 from sim.profile import VehicleTruth
 from sim.truth import Truth
@@ -25,14 +25,6 @@ DIST_STEP_S = 0.01
 
 # Quad-X in FLU body axes, PX4 motor numbering; spin +1 = reaction torque along +z_b.
 _DIRS = ((1.0, -1.0, 1.0), (-1.0, 1.0, 1.0), (1.0, 1.0, -1.0), (-1.0, -1.0, -1.0))
-
-
-def _spin_up(s: list[float], i: int, u: float, sag: float, k: float) -> float:
-    """Rotor i's speed fraction after the first-order lag toward sqrt(u * sag); returns s^2."""
-    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-    si = s[i] + (math.sqrt(u * sag) - s[i]) * k
-    s[i] = si
-    return si * si
 
 
 class Vehicle:
@@ -118,32 +110,41 @@ class Vehicle:
     def thrust_n(self) -> float:
         return self.tmax * sum(s * s for s in self.s)
 
-    def _disturbance(self, dt: float) -> list[float]:
-        """Ornstein-Uhlenbeck force per axis, exact discretisation, drawn every 10 ms: a 1 s
-        correlation time needs no finer steps, and it saves two thirds of the step's draws."""
-        self._dist_t += dt
-        if self._dist_t >= DIST_STEP_S - 1e-12:
-            h, self._dist_t = self._dist_t, 0.0
-            a = math.exp(-h / self.dist_tau)
-            b = self.dist_sigma * math.sqrt(1.0 - a * a)
-            n, d = self._n, self.dist_w
-            d[0] = a * d[0] + b * n()
-            d[1] = a * d[1] + b * n()
-            d[2] = a * d[2] + b * n()
-        return self.dist_w
+    def _disturbance(self, h: float) -> None:
+        """Ornstein-Uhlenbeck force per axis, exact discretisation over h, drawn every 10 ms: a
+        1 s correlation time needs no finer steps, and it saves two thirds of the step's draws."""
+        a = math.exp(-h / self.dist_tau)
+        b = self.dist_sigma * math.sqrt(1.0 - a * a)
+        n0, n1, n2 = self._n.take(3)
+        d = self.dist_w
+        d[0] = a * d[0] + b * n0
+        d[1] = a * d[1] + b * n1
+        d[2] = a * d[2] + b * n2
 
     # ---------------------------------------------------------------- dynamics
     def step(self, dt: float, u: list[float]) -> None:
-        """Advance by dt with normalised motor commands u (PX4 actuator outputs in [0, 1])."""
+        """Advance by dt with normalised motor commands u (PX4 actuator outputs in [0, 1]).
+
+        Written out on local floats: this runs at 1 kHz and CPython charges for every call,
+        attribute and tuple, so helpers are inlined (same operations, same order)."""
         self.t_flight += dt
         sag = 1.0 - self.sag_frac * min(1.0, self.t_flight / self.sag_time)
         if dt != self._dt:  # the physics step is fixed: the exponentials once
             self._dt = dt
             self._k_motor = 1.0 - math.exp(-dt / self.tau_m)
         k = self._k_motor
+        # rotors: speed fraction through the first-order lag toward sqrt(u * sag), T = T_max s^2
         s = self.s
+        s0, s1, s2, s3 = s
+        u0, u1, u2, u3 = u
+        sqrt = math.sqrt
+        s0 += (sqrt((0.0 if u0 < 0.0 else (1.0 if u0 > 1.0 else u0)) * sag) - s0) * k
+        s1 += (sqrt((0.0 if u1 < 0.0 else (1.0 if u1 > 1.0 else u1)) * sag) - s1) * k
+        s2 += (sqrt((0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2)) * sag) - s2) * k
+        s3 += (sqrt((0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)) * sag) - s3) * k
+        s[0], s[1], s[2], s[3] = s0, s1, s2, s3
         tmax = self.tmax
-        t0, t1, t2, t3 = (tmax * _spin_up(s, i, u[i], sag, k) for i in range(4))
+        t0, t1, t2, t3 = tmax * (s0 * s0), tmax * (s1 * s1), tmax * (s2 * s2), tmax * (s3 * s3)
         total = t0 + t1 + t2 + t3
 
         # torques about the centre of mass, body axes (the rotors are in the z_b = 0 plane, so
@@ -166,42 +167,50 @@ class Vehicle:
         r20 = 2 * (qx * qz - qw * qy)
         r21 = 2 * (qy * qz + qw * qx)
         r22 = 1 - 2 * (qx * qx + qy * qy)
-        vx, vy, vz = self.v
+        v = self.v
+        vx, vy, vz = v
         # rotor drag: horizontal in body, against the body-frame velocity
-        fbx = -self.drag * (r00 * vx + r10 * vy + r20 * vz)
-        fby = -self.drag * (r01 * vx + r11 * vy + r21 * vz)
+        drag = self.drag
+        fbx = -drag * (r00 * vx + r10 * vy + r20 * vz)
+        fby = -drag * (r01 * vx + r11 * vy + r21 * vz)
 
-        d = self._disturbance(dt)
+        self._dist_t += dt
+        if self._dist_t >= DIST_STEP_S - 1e-12:
+            h, self._dist_t = self._dist_t, 0.0
+            self._disturbance(h)
+        d0, d1, d2 = self.dist_w
         efx, efy, efz = self.ext_force_w
         m = self.m
-        ax = (r00 * fbx + r01 * fby + r02 * total + d[0] + efx) / m
-        ay = (r10 * fbx + r11 * fby + r12 * total + d[1] + efy) / m
-        azg = (r20 * fbx + r21 * fby + r22 * total + d[2] + efz) / m  # az + g
+        ax = (r00 * fbx + r01 * fby + r02 * total + d0 + efx) / m
+        ay = (r10 * fbx + r11 * fby + r12 * total + d1 + efy) / m
+        azg = (r20 * fbx + r21 * fby + r22 * total + d2 + efz) / m  # az + g
         az = azg - self.g
         # what an accelerometer at the CoM reads: all non-gravitational force / m, body axes
-        sf = (r00 * ax + r10 * ay + r20 * azg, r01 * ax + r11 * ay + r21 * azg,
-              r02 * ax + r12 * ay + r22 * azg)
-        self.specific_force_b = sf
+        sfx = r00 * ax + r10 * ay + r20 * azg
+        sfy = r01 * ax + r11 * ay + r21 * azg
+        sfz = r02 * ax + r12 * ay + r22 * azg
+        self.specific_force_b = (sfx, sfy, sfz)
         self.a_w = (ax, ay, az)
-        acc = self._imu_acc  # PX4 integrates its IMU between samples: see imu_average()
         w = self.w
-        acc[0] += sf[0]
-        acc[1] += sf[1]
-        acc[2] += sf[2]
-        acc[3] += w[0]
-        acc[4] += w[1]
-        acc[5] += w[2]
+        wx, wy, wz = w
+        acc = self._imu_acc  # PX4 integrates its IMU between samples: see imu_average()
+        acc[0] += sfx
+        acc[1] += sfy
+        acc[2] += sfz
+        acc[3] += wx
+        acc[4] += wy
+        acc[5] += wz
         acc[6] += 1.0
 
-        v, p = self.v, self.p
-        v[0] = vx + ax * dt
-        v[1] = vy + ay * dt
-        v[2] = vz + az * dt
-        p[0] += v[0] * dt
-        p[1] += v[1] * dt
-        p[2] += v[2] * dt
+        vx = vx + ax * dt
+        vy = vy + ay * dt
+        vz = vz + az * dt
+        v[0], v[1], v[2] = vx, vy, vz
+        p = self.p
+        p[0] += vx * dt
+        p[1] += vy * dt
+        p[2] += vz * dt
 
-        wx, wy, wz = self.w
         ixx, iyy, izz = self.ixx, self.iyy, self.izz
         # Euler: I dw = tau - w x I w
         dwx = (tx - (wy * izz * wz - wz * iyy * wy)) / ixx
@@ -211,6 +220,13 @@ class Vehicle:
         wx += dwx * dt
         wy += dwy * dt
         wz += dwz * dt
-        self.w[0], self.w[1], self.w[2] = wx, wy, wz
+        w[0], w[1], w[2] = wx, wy, wz
+        # q <- normalize(q * (1, w dt / 2)), the product written out
         h = 0.5 * dt
-        self.q = qnormalize(qmul((qw, qx, qy, qz), (1.0, wx * h, wy * h, wz * h)))
+        bx, by, bz = wx * h, wy * h, wz * h
+        nw = qw - qx * bx - qy * by - qz * bz
+        nx = qw * bx + qx + qy * bz - qz * by
+        ny = qw * by - qx * bz + qy + qz * bx
+        nz = qw * bz + qx * by - qy * bx + qz
+        r = sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        self.q = (nw / r, nx / r, ny / r, nz / r)
