@@ -1,6 +1,7 @@
 """The Zenoh ground link over real Zenoh sessions on loopback: the robot's GroundLink (a peer,
 with the shipped configs/zenoh robot configs and their ACL) and ground clients as
-companion-ground opens them. Random free ports; counts, never wall-clock timings."""
+companion-ground opens them; and `companion run` with the link enabled, commanded from the ground.
+Random free ports; counts, never wall-clock timings."""
 
 from __future__ import annotations
 
@@ -12,16 +13,19 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import orjson
 import pytest
+import yaml
 
 from companion.adapters.zenoh import GroundLink, MissionCommand, build_config, keys, open_session
 from companion.config.params import CompanionConfig
 from companion.config.schema import load
 from companion.core.clock import MonotonicClock
 from companion.core.mailbox import Mailbox
+from companion.logging.reader import read_log
 from companion.msgs import Header, ModeRequest, Outputs, StateEstimate, TickRecord
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -335,3 +339,80 @@ def test_ground_cli_sends_and_reports(usrpwd_dir, tmp_path):
     assert bad.returncode == 2 and "outside the geofence" in orjson.loads(bad.stdout)["reason"]
     assert denied.returncode == 1 and "no Zenoh session" in denied.stderr
     assert [(type(m), m.request) for m in drained] == [(ModeRequest, "land")]
+
+
+# ------------------------------------------------------------------------------ in the service
+def test_service_publishes_telemetry_and_obeys_a_ground_estop(tmp_path):
+    """No PX4 or mocap answers, so the service waits for its estimator; an e-stop ends the run
+    as the first SIGTERM does, and the log says why."""
+    shutil.copy(ZCONF / "robot-peer.json5", tmp_path)
+    shutil.copy(ZCONF / "ground.json5", tmp_path)
+    (tmp_path / "credentials.txt").write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    cfg = {
+        "tick_hz": 250, "require_offboard": True,
+        "live": {
+            "px4": {"url": f"udpin:127.0.0.1:{free_port()}", "connect_timeout_s": 60,
+                    "preflight": False},
+            "mocap": {"server": "127.0.0.1", "local": "127.0.0.1",
+                      "command_port": free_port(), "data_port": free_port()},
+            "use_servo_bus": False, "log_dir": str(tmp_path), "shutdown_grace_s": 10,
+            "ground": {"enabled": True, "zenoh_config": str(tmp_path / "robot-peer.json5"),
+                       "listen": [ep], "telemetry_hz": 25}},
+        "mission": [{"kind": "hover", "target_w": [0, 0, 1], "duration_s": 5}]}
+    (tmp_path / "robot.yaml").write_text(yaml.safe_dump(cfg))
+    log_path = tmp_path / "flight.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "run", "--config",
+                             str(tmp_path / "robot.yaml"), "--log", str(log_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    samples: dict[str, list] = {"health": [], "mode": [], "state": [], "errors": []}
+    lock = threading.Lock()
+    session = None
+    try:
+        deadline = time.monotonic() + 60
+        while session is None:  # the service imports, then opens its session before flying
+            try:
+                session = ground_session(tmp_path / "ground.json5", ep, user="gcs",
+                                         password=USERS["gcs"])
+            except ConnectionError:
+                assert proc.poll() is None, proc.communicate()[0]
+                assert time.monotonic() < deadline, "the service never listened"
+                time.sleep(0.2)
+
+        def on_sample(s):
+            with lock:
+                samples[str(s.key_expr).rsplit("/", 1)[1]].append(
+                    orjson.loads(s.payload.to_bytes()))
+
+        sub = session.declare_subscriber("chatpm/chatpm-1/telemetry/**", on_sample)
+        deadline = time.monotonic() + 30
+        while len(samples["health"]) < 3:
+            assert time.monotonic() < deadline, samples
+            time.sleep(0.05)
+        bad = command(session, "mission", {"tasks": [{"kind": "goto", "target_w": [0, 0, 7]}]})
+        assert bad["accepted"] is False and "outside the geofence" in bad["reason"]
+        assert command(session, "mode", {"request": "hold"})["accepted"] is True
+        answer = command(session, "estop", {"reason": "test drill", "id": "x1"})
+        assert answer["accepted"] is True and answer["id"] == "x1"
+        out, _ = proc.communicate(timeout=60)
+        sub.undeclare()
+    finally:
+        if session is not None:
+            session.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, out
+    assert "flight e-stop from the ground: test drill" in out, out
+    with lock:
+        health, modes_seen, errors = samples["health"][-1], samples["mode"], samples["errors"]
+    assert health["ticks"] > 0 and health["fcu"] is None and health["log"]["failed"] is False
+    assert health["ground"]["rejected"] >= 1
+    assert modes_seen[0]["mode"] == "wait_estimator"  # no estimator: it never flew
+    assert modes_seen[-1]["mode"] == "landing"  # the e-stop's land request reached the core
+    assert any("outside the geofence" in e["text"] for e in errors[-1]["recent"])
+    logged = [m for _, _, m in read_log(log_path, topics={"/in/mode_request"})]
+    assert [(m.request, m.reason, m.header.source) for m in logged][:2] == [
+        ("hold", "hold requested from the ground", "ground"),
+        ("land", "e-stop from the ground: test drill", "ground")]
+    assert isinstance(logged[0], ModeRequest)
