@@ -161,3 +161,18 @@ def test_ground_config_is_refused_with_field_and_reason():
     assert "robot: 'r/1' must be one key chunk" in text and "prefix: 'a*'" in text
     assert "geofence_min_w[2] 0.0 must be below geofence_max_w[2] -1.0" in text
     assert "listen[0]: '127.0.0.1:7447' is not a Zenoh endpoint" in text
+
+
+def test_surface_tasks_name_a_known_surface():
+    cfg = load(CompanionConfig, {"surfaces": [{"name": "wall", "point_w": [1.5, 0, 0],
+                                               "inclination_deg": 90}]})
+    e = Envelope(cfg)
+    attach = {"kind": "attach", "target_w": [1.4, 0.0, 1.0], "surface": "wall"}
+    assert e.check("mission", mission(attach, {"kind": "detach", "surface": "wall"}),
+                   HDR).accepted
+    assert "tasks[0].surface 'roof' is not a known surface (wall)" in e.check(
+        "mission", mission({**attach, "surface": "roof"}), HDR).reason
+    assert "tasks[0].surface: a attach task needs a surface" in e.check(
+        "mission", mission({**attach, "surface": ""}), HDR).reason
+    assert "outside the geofence" in e.check(
+        "mission", mission({**attach, "target_w": [2.5, 0, 1]}), HDR).reason

@@ -7,11 +7,12 @@ input message to hand the pipeline when accepted, or the reason when rejected. K
     mode     {"request": "land" | "hold", "reason": "...", "id": "..."}
     estop    {"reason": "...", "id": "..."}                        never refused by the envelope
 
-The envelope: every commanded position (goto/hover targets, the circle's whole path, world arm-tip
-goals) inside the geofence box; no task faster than the trajectory limit
-(`reference.max_speed_mps`, which the trajectory would otherwise clip silently); arm joint goals
-inside the arm's joint limits (`arm.q_min_rad`, `arm.q_max_rad`). A goto flies a straight line and
-the box is convex, so a target inside keeps the whole line inside.
+The envelope: every commanded position (goto/hover/attach targets, the circle's whole path, world
+arm-tip goals) inside the geofence box; surfaces named by tasks known to the config; no task
+faster than the trajectory limit (`reference.max_speed_mps`, which the trajectory would otherwise
+clip silently); arm joint goals inside the arm's joint limits (`arm.q_min_rad`, `arm.q_max_rad`).
+A goto flies a straight line and the box is convex, so a target inside keeps the whole line
+inside. The order of attach and detach is the core's to check when it takes the mission.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ class Envelope:
         self.lo, self.hi = g.geofence_min_w, g.geofence_max_w
         self.max_speed = cfg.reference.max_speed_mps
         self.q_min, self.q_max = cfg.arm.q_min_rad, cfg.arm.q_max_rad
+        self.surfaces = {sf.name for sf in cfg.surfaces}
         self.max_tasks = g.max_tasks
         self.max_bytes = g.max_command_bytes
 
@@ -78,7 +80,7 @@ class Envelope:
     def task_problems(self, i: int, t: Task) -> list[str]:
         at = f"tasks[{i}]"
         out = []
-        if t.kind in ("hover", "goto") and self._outside(t.target_w):
+        if t.kind in ("hover", "goto", "attach") and self._outside(t.target_w):
             out.append(f"{at}.target_w {list(t.target_w)} is outside the geofence {self._box()}")
         if t.kind == "circle":
             n = math.sqrt(sum(a * a for a in t.axis_w))
@@ -92,6 +94,11 @@ class Envelope:
                 if self._outside(t.center_w, lo, hi):
                     out.append(f"{at}: the circle about {list(t.center_w)} of radius "
                                f"{t.radius_m} m leaves the geofence {self._box()}")
+        if t.surface and t.surface not in self.surfaces:
+            out.append(f"{at}.surface {t.surface!r} is not a known surface "
+                       f"({', '.join(sorted(self.surfaces)) or 'none configured'})")
+        elif (t.kind in ("attach", "detach") or t.tip) and not t.surface:
+            out.append(f"{at}.surface: a {'tip' if t.tip else t.kind} task needs a surface")
         if t.speed_mps > self.max_speed:
             out.append(f"{at}.speed_mps {t.speed_mps} is above the envelope's "
                        f"{self.max_speed} m/s (reference.max_speed_mps)")
