@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from companion.dynamics.frames import Quat, qconj, qmul, qnormalize, yaw_of
+from companion.dynamics.frames import Quat, yaw_of
 from sim.profile import FcuProfile
 
 # Quad-X mixer rows (roll, pitch, yaw) per motor: the same geometry as sim/vehicle.py, each
@@ -23,10 +23,8 @@ from sim.profile import FcuProfile
 _MIX = ((-0.5, -0.5, 0.5), (0.5, 0.5, 0.5), (0.5, -0.5, -0.5), (-0.5, 0.5, -0.5))
 
 
-def _z_axis(q: Quat) -> tuple[float, float, float]:
-    """Body z axis in world: the third column of R(q)."""
-    w, x, y, z = q
-    return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+# PX4's large-error reduction of the rate integrator: full rate below, none beyond 400 deg/s
+_I_ERR_SCALE = math.radians(400.0)
 
 
 class Biquad:
@@ -94,34 +92,64 @@ class Fcu:
 
     # ------------------------------------------------------------------ attitude (P)
     def _attitude(self, q: Quat, qd: Quat) -> tuple[float, float, float]:
-        e_z = _z_axis(q)
-        e_z_d = _z_axis(qd)
+        """PX4's AttitudeControl::update. The quaternion products are written out on local
+        floats (this runs at 400 Hz): qr * q, conj(qd_red) * qd, qd_red * q_yaw, conj(q) * qd,
+        each term as `qmul` computes it (a conjugate's negation folded into the sign)."""
+        qw, qx, qy, qz = q
+        dw, dx, dy, dz = qd
+        # thrust axes: the third columns of R(q) and R(qd)
+        ex = 2.0 * (qx * qz + qw * qy)
+        ey = 2.0 * (qy * qz - qw * qx)
+        ez = 1.0 - 2.0 * (qx * qx + qy * qy)
+        fx = 2.0 * (dx * dz + dw * dy)
+        fy = 2.0 * (dy * dz - dw * dx)
+        fz = 1.0 - 2.0 * (dx * dx + dy * dy)
         # shortest rotation taking the current thrust axis to the desired one (reduced attitude)
-        cx = e_z[1] * e_z_d[2] - e_z[2] * e_z_d[1]
-        cy = e_z[2] * e_z_d[0] - e_z[0] * e_z_d[2]
-        cz = e_z[0] * e_z_d[1] - e_z[1] * e_z_d[0]
-        dot = e_z[0] * e_z_d[0] + e_z[1] * e_z_d[1] + e_z[2] * e_z_d[2]
-        qr = qnormalize((1.0 + dot, cx, cy, cz)) if dot > -0.99999 else (0.0, 1.0, 0.0, 0.0)
-        qd_red = qmul(qr, q)
-        # blend in the yaw with MC_YAW_WEIGHT
-        qm = qmul(qconj(qd_red), qd)
-        if qm[0] < 0.0:
-            qm = (-qm[0], -qm[1], -qm[2], -qm[3])
-        w = min(1.0, qm[0])
-        zq = max(-1.0, min(1.0, qm[3]))
+        cx = ey * fz - ez * fy
+        cy = ez * fx - ex * fz
+        cz = ex * fy - ey * fx
+        dot = ex * fx + ey * fy + ez * fz
+        if dot > -0.99999:
+            rw = 1.0 + dot
+            n = math.sqrt(rw * rw + cx * cx + cy * cy + cz * cz)
+            rw, rx, ry, rz = rw / n, cx / n, cy / n, cz / n
+        else:
+            rw, rx, ry, rz = 0.0, 1.0, 0.0, 0.0
+        # qd_red = qr * q
+        aw = rw * qw - rx * qx - ry * qy - rz * qz
+        ax = rw * qx + rx * qw + ry * qz - rz * qy
+        ay = rw * qy - rx * qz + ry * qw + rz * qx
+        az = rw * qz + rx * qy - ry * qx + rz * qw
+        # blend in the yaw with MC_YAW_WEIGHT: qm = conj(qd_red) * qd, its w and z
+        mw = aw * dw + ax * dx + ay * dy + az * dz
+        mz = aw * dz - ax * dy + ay * dx - az * dw
+        if mw < 0.0:
+            mw, mz = -mw, -mz
+        w = min(1.0, mw)
+        zq = max(-1.0, min(1.0, mz))
         yw = self.p.yaw_weight
-        qd = qmul(qd_red, (math.cos(yw * math.acos(w)), 0.0, 0.0, math.sin(yw * math.asin(zq))))
-        qe = qmul(qconj(q), qd)
-        s = 2.0 if qe[0] >= 0.0 else -2.0
+        c, s = math.cos(yw * math.acos(w)), math.sin(yw * math.asin(zq))
+        # qd = qd_red * (c, 0, 0, s)
+        nw = aw * c - az * s
+        nx = ax * c + ay * s
+        ny = -ax * s + ay * c
+        nz = aw * s + az * c
+        # qe = conj(q) * qd
+        ew = qw * nw + qx * nx + qy * ny + qz * nz
+        e1 = qw * nx - qx * nw - qy * nz + qz * ny
+        e2 = qw * ny + qx * nz - qy * nw - qz * nx
+        e3 = qw * nz - qx * ny + qy * nx - qz * nw
+        sg = 2.0 if ew >= 0.0 else -2.0
         kp = self.att_p
-        lim = self.rate_max
-        r0 = s * qe[1] * kp[0]
-        r1 = s * qe[2] * kp[1]
-        r2 = s * qe[3] * kp[2]
+        l0, l1, l2 = self.rate_max
+        r0 = sg * e1 * kp[0]
+        r1 = sg * e2 * kp[1]
+        r2 = sg * e3 * kp[2]
         if yw > 1e-4:
             r2 /= yw  # PX4 compensates the yaw weight in the gain
-        return (max(-lim[0], min(lim[0], r0)), max(-lim[1], min(lim[1], r1)),
-                max(-lim[2], min(lim[2], r2)))
+        return (-l0 if r0 < -l0 else (l0 if r0 > l0 else r0),
+                -l1 if r1 < -l1 else (l1 if r1 > l1 else r1),
+                -l2 if r2 < -l2 else (l2 if r2 > l2 else r2))
 
     # ------------------------------------------------------------------ rate (PID) + mixer
     def _rate(self, rate_sp, gyro, thrust: float) -> list[float]:
@@ -129,18 +157,24 @@ class Fcu:
         torque = [0.0, 0.0, 0.0]
         lim = self.p.rate_int_lim
         a = self.dlpf_alpha
+        lpf, prev, dterm, integ = self.gyro_lpf, self.rate_prev, self.dterm, self.integ
+        kp, ki, kd, sat = self.rate_p, self.rate_i, self.rate_d, self.saturated
         for i in range(3):
-            rate = self.gyro_lpf[i].apply(gyro[i])
-            accel = (rate - self.rate_prev[i]) / dt
-            self.rate_prev[i] = rate
-            self.dterm[i] += a * (accel - self.dterm[i])
+            f = lpf[i]  # Biquad.apply, inlined
+            d1, d2 = f.d1, f.d2
+            d0 = gyro[i] - f.a1 * d1 - f.a2 * d2
+            rate = f.b0 * d0 + f.b1 * d1 + f.b2 * d2
+            f.d2, f.d1 = d1, d0
+            accel = (rate - prev[i]) / dt
+            prev[i] = rate
+            dterm[i] += a * (accel - dterm[i])
             err = rate_sp[i] - rate
-            torque[i] = self.rate_p[i] * err + self.integ[i] - self.rate_d[i] * self.dterm[i]
-            if not self.saturated[i]:
-                f = err / math.radians(400.0)
-                f = max(0.0, 1.0 - f * f)
-                it = self.integ[i] + f * self.rate_i[i] * err * dt
-                self.integ[i] = -lim if it < -lim else (lim if it > lim else it)
+            torque[i] = kp[i] * err + integ[i] - kd[i] * dterm[i]
+            if not sat[i]:
+                r = err / _I_ERR_SCALE
+                r = max(0.0, 1.0 - r * r)
+                it = integ[i] + r * ki[i] * err * dt
+                integ[i] = -lim if it < -lim else (lim if it > lim else it)
         return self._mix(torque, thrust)
 
     def _mix(self, torque: list[float], thrust: float) -> list[float]:
