@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import os
 import shutil
 import socket
 import subprocess
@@ -330,6 +331,16 @@ def test_ground_cli_sends_and_reports(usrpwd_dir, tmp_path):
         bad = subprocess.run([*cli, "--password-file", str(tmp_path / "pw"), "mission",
                               str(tmp_path / "mission.yaml")],
                              capture_output=True, text=True, timeout=60)
+        watch = subprocess.Popen([*cli[:-2], "--user", "viewer", "watch", "mode", "health",
+                                  "--count", "6"], env={**os.environ,
+                                                       "CHATPM_ZENOH_PASSWORD": USERS["viewer"]},
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        i = 0
+        while watch.poll() is None and i < 20_000:  # tick until it has seen its 6 samples
+            i += 1
+            robot.link.on_tick(i * 4_000_000, _outputs(i), "ready", 0, lambda: {"ticks": 0})
+            time.sleep(0.002)
+        watched = [orjson.loads(line) for line in watch.communicate(timeout=10)[0].splitlines()]
         (tmp_path / "pw").write_text("wrong\n")
         denied = subprocess.run([*cli, "--password-file", str(tmp_path / "pw"), "estop"],
                                 capture_output=True, text=True, timeout=60)
@@ -339,6 +350,9 @@ def test_ground_cli_sends_and_reports(usrpwd_dir, tmp_path):
     assert bad.returncode == 2 and "outside the geofence" in orjson.loads(bad.stdout)["reason"]
     assert denied.returncode == 1 and "no Zenoh session" in denied.stderr
     assert [(type(m), m.request) for m in drained] == [(ModeRequest, "land")]
+    assert watch.returncode == 0 and len(watched) == 6
+    assert {w["topic"] for w in watched} == {"mode", "health"}
+    assert all(w["data"]["mode"] == "ready" for w in watched if w["topic"] == "mode")
 
 
 # ------------------------------------------------------------------------------ in the service

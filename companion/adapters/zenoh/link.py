@@ -38,7 +38,6 @@ from companion.config.params import CompanionConfig
 from companion.config.schema import ConfigError
 from companion.core.clock import Clock
 from companion.logging import codec
-from companion.modes import manager as modes
 from companion.msgs import Header, Outputs
 
 log = logging.getLogger("companion.ground")
@@ -187,7 +186,7 @@ class GroundLink:
         for ev in out.events:
             self._last_event = {"t_ns": ev.header.stamp_ns, "previous": ev.previous,
                                 "mode": ev.mode, "reason": ev.reason}
-            if ev.mode == modes.FAILSAFE:
+            if ev.mode.startswith("failsafe"):  # failsafe_descend, _hold, _attached
                 self.report_error(t_ns, "modes", f"{ev.previous} -> {ev.mode}: {ev.reason}")
         self._mode = mode
         self._ticks += 1
