@@ -196,6 +196,11 @@ class SimArm:
         _, p = self.model.tip_pose_w(self._q_now(), p_wb, R_wb)
         return tuple(p.tolist())
 
+    def tip_b(self) -> Vec3:
+        """Truth tool-tip position in the body frame."""
+        _, p = self.model.tip_pose_b(self._q_now())
+        return (float(p[0]), float(p[1]), float(p[2]))
+
     def _q_now(self) -> np.ndarray:
         return np.array([s.q for s in self.servos])
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
-from companion.dynamics.frames import rotmat
+from companion.dynamics.frames import qrotate, qrotate_inv, rotmat
 from companion.msgs import Outputs
 from sim.arm import SimArm
 from sim.contact import Contact
@@ -49,9 +49,15 @@ class Trace:
     p_ref: list[tuple] = field(default_factory=list)
     mode: list[str] = field(default_factory=list)
     thrust_scale: list[float] = field(default_factory=list)
+    tip_true: list[tuple] = field(default_factory=list)  # the pen's tip, truth
+    tip_ref: list[tuple] = field(default_factory=list)  # its reference on a drawing task
+    task: list[int] = field(default_factory=list)
+    pen_force_n: list[float] = field(default_factory=list)  # the surface's push on the pen
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in self.__dict__.items() if k != "mode"}
+
+
 
 
 @dataclass
@@ -104,6 +110,8 @@ class LockstepSim:
         self._fcu_sigma = self.imu.g_sigma
         self.pipeline = Pipeline(scenario.companion)
         self.mailbox = Mailbox()
+        self.tip_b = self.arm.tip_b()
+        self.pen_force_n = 0.0
 
     def run(self) -> RunResult:
         sc, prof = self.sc, self.sc.profile
@@ -121,6 +129,11 @@ class LockstepSim:
         arm_dt = arm_every * dt
         contact, has_planes = self.contact, bool(prof.planes)
         arm_f, arm_t = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        # the tool tip in body axes at the arm's rate, and its rate: the pen touches the planes
+        # at the physics rate (a stiff contact), carried rigidly by the position-servoed arm
+        self.tip_b = tip_b = arm.tip_b()
+        tip_bd = (0.0, 0.0, 0.0)
+        com = self.truth.com_b
         pipe, box, log, link = self.pipeline, self.mailbox, self.log, self.link
         fnoise, fsig = self._fcu_noise, self._fcu_sigma
         # sensor phases: IMU and attitude half a step after the tick grid, like a free-running FCU
@@ -188,10 +201,17 @@ class LockstepSim:
             if k % arm_every == 0:
                 arm_f, arm_t = arm.step_q(arm_dt, veh.q, veh.w, veh.domega_b,
                                           veh.specific_force_b)
+                if has_planes:
+                    prev, tip_b = tip_b, arm.tip_b()
+                    tip_bd = tuple((a - b) / arm_dt for a, b in zip(tip_b, prev, strict=True))
+                    self.tip_b = tip_b
             if has_planes:
                 cf, ct, _wheels = contact.step_forces(veh.p, veh.v, veh.q, veh.w)
-                veh.ext_force_w = (arm_f[0] + cf[0], arm_f[1] + cf[1], arm_f[2] + cf[2])
-                veh.ext_torque_b = (arm_t[0] + ct[0], arm_t[1] + ct[1], arm_t[2] + ct[2])
+                pf_w, pt_b = self._pen(tip_b, tip_bd, com)
+                veh.ext_force_w = (arm_f[0] + cf[0] + pf_w[0], arm_f[1] + cf[1] + pf_w[1],
+                                   arm_f[2] + cf[2] + pf_w[2])
+                veh.ext_torque_b = (arm_t[0] + ct[0] + pt_b[0], arm_t[1] + ct[1] + pt_b[1],
+                                    arm_t[2] + ct[2] + pt_b[2])
             else:
                 veh.ext_force_w, veh.ext_torque_b = arm_f, arm_t
             veh.step(dt, fcu.u)
@@ -203,6 +223,28 @@ class LockstepSim:
                     "thrust_rejected": pipe.thrust.rejected}
         return RunResult(sc, self.seed, self.truth, trace, occl, events, wall, compute,
                          fcu.failsafe, counters, self.objects)
+
+    def _pen(self, tip_b, tip_bd, com) -> tuple[tuple, tuple]:
+        """The planes' force on the tool tip (world) and its torque about the CoM (body)."""
+        veh = self.vehicle
+        w = veh.w
+        r_w = qrotate(veh.q, tip_b)
+        o = veh.body_origin_w()
+        vo = veh.body_origin_velocity_w()
+        rel_b = (w[1] * tip_b[2] - w[2] * tip_b[1] + tip_bd[0],
+                 w[2] * tip_b[0] - w[0] * tip_b[2] + tip_bd[1],
+                 w[0] * tip_b[1] - w[1] * tip_b[0] + tip_bd[2])
+        rel_w = qrotate(veh.q, rel_b)
+        f_w, info = self.contact.tip_force((o[0] + r_w[0], o[1] + r_w[1], o[2] + r_w[2]),
+                                           (vo[0] + rel_w[0], vo[1] + rel_w[1],
+                                            vo[2] + rel_w[2]))
+        self.pen_force_n = info.normal_force_n
+        if not info.in_contact:
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        f_b = qrotate_inv(veh.q, f_w)
+        r = (tip_b[0] - com[0], tip_b[1] - com[1], tip_b[2] - com[2])
+        return f_w, (r[1] * f_b[2] - r[2] * f_b[1], r[2] * f_b[0] - r[0] * f_b[2],
+                     r[0] * f_b[1] - r[1] * f_b[0])
 
     def _record(self, tr: Trace, t_ns: int, out: Outputs) -> None:
         veh = self.vehicle
@@ -218,6 +260,14 @@ class LockstepSim:
         tr.p_ref.append(out.debug.p_ref_w if out.debug else nan3)
         tr.mode.append(self.pipeline.modes.mode)
         tr.thrust_scale.append(self.pipeline.thrust.scale)
+        if self.sc.profile.planes:  # the tip is followed only where there is a surface
+            o, r = veh.body_origin_w(), qrotate(veh.q, self.tip_b)
+            tr.tip_true.append((o[0] + r[0], o[1] + r[1], o[2] + r[2]))
+        else:
+            tr.tip_true.append(nan3)
+        tr.tip_ref.append(out.debug.tip_ref_w if out.debug else nan3)
+        tr.task.append(self.pipeline.task_index)
+        tr.pen_force_n.append(self.pen_force_n)
 
 
 def _log_outputs(log: Callable[[object, int], None], out: Outputs, t_ns: int) -> None:

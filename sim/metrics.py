@@ -16,6 +16,48 @@ from companion.dynamics.frames import qangle
 from sim.engine import RunResult
 
 
+def tip_errors(r: RunResult) -> dict:
+    """The drawing's error at the pen: on each drawing task's ticks (the tip has a reference and
+    a controller draws), the distance in the surface plane from the true tip to the desired
+    curve (the task's reference polyline, point to segment, searched within 1 s of the tick)."""
+    a = r.trace.arrays()
+    comp = r.scenario.companion
+    normals = {s.name: _normal(s.inclination_deg, s.azimuth_deg) for s in comp.surfaces}
+    modes = np.asarray(r.trace.mode)
+    tasks = a["task"]
+    drawing = np.isfinite(a["tip_ref"][:, 0]) & np.isin(modes, ("aerial", "terrestrial"))
+    errs, contact = [], []
+    for k in np.unique(tasks[drawing]):
+        sel = np.flatnonzero(drawing & (tasks == k))
+        n = normals[comp.mission[k].surface]
+        P = np.eye(3) - np.outer(n, n)  # onto the surface plane
+        ref = a["tip_ref"][sel] @ P
+        tip = a["tip_true"][sel] @ P
+        w = 250  # ticks either side
+        for j in range(len(sel)):
+            lo, hi = max(0, j - w), min(len(sel), j + w)
+            seg0, seg1 = ref[lo:hi - 1], ref[lo + 1:hi]
+            if len(seg0) == 0:
+                errs.append(float(np.linalg.norm(tip[j] - ref[j])))
+                continue
+            d = seg1 - seg0
+            L2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-18)
+            u = np.clip(np.einsum("ij,ij->i", tip[j] - seg0, d) / L2, 0.0, 1.0)
+            errs.append(float(np.min(np.linalg.norm(seg0 + u[:, None] * d - tip[j], axis=1))))
+        contact.extend(a["pen_force_n"][sel] > 0.0)
+    if not errs:
+        return {}
+    e = np.asarray(errs)
+    return {"tip_error_avg_m": float(e.mean()), "tip_error_max_m": float(e.max()),
+            "pen_contact_frac": float(np.mean(contact)),
+            "drawing_s": len(e) / comp.tick_hz}
+
+
+def _normal(incl_deg: float, az_deg: float) -> np.ndarray:
+    g, z = math.radians(incl_deg), math.radians(az_deg)
+    return np.array([math.sin(g) * math.cos(z), math.sin(g) * math.sin(z), math.cos(g)])
+
+
 def compute(r: RunResult) -> dict:
     a = r.trace.arrays()
     t = a["t"]
@@ -37,7 +79,7 @@ def compute(r: RunResult) -> dict:
     def rms(x):
         return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
 
-    return {
+    return tip_errors(r) | {
         "scenario": r.scenario.header.name,
         "seed": r.seed,
         "duration_s": dur,

@@ -65,12 +65,21 @@ class TipTracker:
         self.q = None
 
     def update(self, p_w: Vec3, v_w: Vec3, q_wb: Quat, omega_b: Vec3, tip_w: Vec3,
-               n_w: Vec3, q_now) -> TipGoal:
+               n_w: Vec3, q_now, p_ref_w: Vec3) -> TipGoal:
         """Joint goals putting the tip at `tip_w` (on the surface of normal `n_w`, pressed in
-        by `press_m`) for the vehicle predicted `lead_s` ahead of the estimate."""
+        by `press_m`) for the vehicle predicted `lead_s` ahead of the estimate.
+
+        Only the in-plane part of the vehicle's error is corrected; along the normal the arm
+        reaches for the vehicle's reference (`p_ref_w`). Correcting the normal too would close
+        a loop through the pen's stiff contact (1e4 N/m on 2.4 kg is ~65 rad/s) behind the
+        servos' ~25 ms of lag: 1.6 rad of phase, and it oscillates. Left open, the pen is a
+        passive spring between the vehicle and the surface, and the drawing is judged in
+        the plane anyway."""
         c = self.cfg
         L = c.lead_s
-        p_pred = tuple(p_w[i] + v_w[i] * L for i in range(3))
+        p_pred = [p_w[i] + v_w[i] * L for i in range(3)]
+        off = sum((p_pred[i] - p_ref_w[i]) * n_w[i] for i in range(3))
+        p_pred = tuple(p_pred[i] - off * n_w[i] for i in range(3))
         q_pred = qmul(q_wb, qexp(omega_b[0] * L, omega_b[1] * L, omega_b[2] * L))
         target = tuple(tip_w[i] - c.press_m * n_w[i] - p_pred[i] for i in range(3))
         p_b = qrotate_inv(q_pred, target)

@@ -289,10 +289,10 @@ class Pipeline:
         n = sample.surface.n_w
         if tc.correct:
             goal = self.tip.update(est.p_w, est.v_w, est.q_wb, est.omega_b, ahead[0], n,
-                                   self._q_now(t_m))
+                                   self._q_now(t_m), ref.p_w)
         else:  # the vehicle's reference in place of its estimate: the arm does not correct
             goal = self.tip.update(ref.p_w, ref.v_w, est.q_wb, (0.0, 0.0, 0.0), ahead[0], n,
-                                   self._q_now(t_m))
+                                   self._q_now(t_m), ref.p_w)
         self.arm.stream(t_m, goal.q)
         f = tc.pen_force_n
         pen_w = (f * n[0], f * n[1], f * n[2])
