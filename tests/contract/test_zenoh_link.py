@@ -261,6 +261,22 @@ def test_accepted_commands_reach_the_mailbox(usrpwd_dir):
         assert robot.estops == []
 
 
+def test_a_link_without_a_running_service_accepts_nothing(usrpwd_dir):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    link = GroundLink(robot_cfg(usrpwd_dir / "robot-peer.json5", ep), MonotonicClock())
+    link.open()  # serving queries, but no event loop to hand a command to
+    try:
+        s = ground_session(usrpwd_dir / "ground.json5", ep, user="gcs", password=USERS["gcs"])
+        try:
+            answer = command(s, "estop", {"id": "z"})
+        finally:
+            s.close()
+    finally:
+        link.close()
+    assert answer == {"accepted": False, "reason": "the service is not running",
+                      "command": "estop", "id": "z"}
+
+
 # ------------------------------------------------------------------------------ telemetry
 def _outputs(i: int) -> Outputs:
     h = Header(stamp_ns=i * 4_000_000, recv_ns=i * 4_000_000, seq=i, source="core")

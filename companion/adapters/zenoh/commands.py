@@ -55,6 +55,11 @@ class Verdict:
                              "id": self.command_id})
 
 
+def refuse(v: Verdict, reason: str) -> Verdict:
+    """A verdict turned into a rejection (the command passed its checks but cannot be queued)."""
+    return Verdict(False, reason, command_id=v.command_id)
+
+
 def _no(reason: str, command_id: str = "") -> Verdict:
     return Verdict(False, reason, command_id=command_id)
 

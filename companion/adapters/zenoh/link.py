@@ -32,7 +32,7 @@ import orjson
 import zenoh
 
 from companion.adapters.ports import Put
-from companion.adapters.zenoh.commands import KINDS, Envelope
+from companion.adapters.zenoh.commands import KINDS, Envelope, refuse
 from companion.adapters.zenoh.session import build_config, open_session
 from companion.config.params import CompanionConfig
 from companion.config.schema import ConfigError
@@ -138,16 +138,16 @@ class GroundLink:
                 seq = self._seq
             hdr = Header(stamp_ns=now, recv_ns=now, seq=seq, source="ground")
             verdict = self.envelope.check(kind, payload, hdr, self._mode)
-            loop, put = self._loop, self._put
-            if verdict.accepted and (loop is None or put is None or loop.is_closed()):
-                verdict = type(verdict)(False, "the service is not running",
-                                        command_id=verdict.command_id)
             if verdict.accepted:
-                try:
-                    loop.call_soon_threadsafe(self._deliver, verdict)
-                except RuntimeError:  # the loop closed between the check and here
-                    verdict = type(verdict)(False, "the service is stopping",
-                                            command_id=verdict.command_id)
+                # "accepted" means checked and queued for the next tick on the service's loop
+                loop = self._loop
+                if loop is None or self._put is None:
+                    verdict = refuse(verdict, "the service is not running")
+                else:
+                    try:
+                        loop.call_soon_threadsafe(self._deliver, verdict)
+                    except RuntimeError:  # the loop closed since
+                        verdict = refuse(verdict, "the service is stopping")
             with self._lock:
                 self._c["accepted" if verdict.accepted else "rejected"] += 1
             if verdict.accepted:
