@@ -44,8 +44,8 @@ def free_port() -> int:
 @pytest.fixture
 def usrpwd_dir(tmp_path):
     """The shipped robot-peer.json5 and ground.json5 beside a credentials file."""
-    shutil.copy(ZCONF / "robot-peer.json5", tmp_path)
-    shutil.copy(ZCONF / "ground.json5", tmp_path)
+    for name in ("robot-peer.json5", "robot-router.json5", "ground.json5"):
+        shutil.copy(ZCONF / name, tmp_path)
     (tmp_path / "credentials.txt").write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
     return tmp_path
 
@@ -185,9 +185,10 @@ def test_mtls_acl_matches_the_certificate_common_name(certs_dir):
 
 
 # ------------------------------------------------------------------------------ access control
-def test_unauthorised_key_command_is_dropped(usrpwd_dir):
+@pytest.mark.parametrize("robot_file", ["robot-peer.json5", "robot-router.json5"])
+def test_unauthorised_key_command_is_dropped(usrpwd_dir, robot_file):
     ep = f"tcp/127.0.0.1:{free_port()}"
-    with Robot(robot_cfg(usrpwd_dir / "robot-peer.json5", ep)) as robot:
+    with Robot(robot_cfg(usrpwd_dir / robot_file, ep)) as robot:
         conf = usrpwd_dir / "ground.json5"
         viewer = ground_session(conf, ep, user="viewer", password=USERS["viewer"])
         safety = ground_session(conf, ep, user="safety", password=USERS["safety"])
