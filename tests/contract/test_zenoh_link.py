@@ -27,7 +27,14 @@ from companion.config.schema import load
 from companion.core.clock import MonotonicClock
 from companion.core.mailbox import Mailbox
 from companion.logging.reader import read_log
-from companion.msgs import Header, ModeRequest, Outputs, StateEstimate, TickRecord
+from companion.msgs import (
+    Header,
+    ModeEvent,
+    ModeRequest,
+    Outputs,
+    StateEstimate,
+    TickRecord,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 ZCONF = ROOT / "configs" / "zenoh"
@@ -285,8 +292,12 @@ def _outputs(i: int) -> Outputs:
                         q_wb=(1.0, 0.0, 0.0, 0.0), omega_b=(0.0, 0.0, 0.0),
                         bias_gyro_b=(0.0, 0.0, 0.0), bias_accel_b=(0.0, 0.0, 0.0),
                         pos_std_m=0.001, healthy=True, mocap_age_s=0.004)
+    events = ()
+    if i == 3:  # one failsafe, which the errors topic must carry
+        events = (ModeEvent(header=h, previous="aerial", mode="failsafe_descend",
+                            reason="estimator unhealthy"),)
     return Outputs(setpoint=None, joint_goals=None, estimate=est, debug=None,
-                   record=TickRecord(header=h, tick=i, consumed=()))
+                   record=TickRecord(header=h, tick=i, consumed=()), events=events)
 
 
 @pytest.mark.parametrize("telemetry_hz, ticks, expected", [(50.0, 250, 50), (40.0, 260, 41)])
@@ -331,7 +342,10 @@ def test_telemetry_arrives_at_the_configured_rate(usrpwd_dir, telemetry_hz, tick
     assert got["state"][0]["p_w"][0] == pytest.approx(0.1 * math.ceil(250 / telemetry_hz))
     assert got["mode"][-1]["mode"] == "aerial"
     assert got["health"][-1]["ground"]["published"] == expected - 1
-    assert got["errors"][0] == {"t_ns": got["errors"][0]["t_ns"], "count": 0, "recent": []}
+    assert got["errors"][-1]["count"] == 1
+    assert got["errors"][-1]["recent"] == [{"t_ns": 12_000_000, "source": "modes", "text":
+                                            "aerial -> failsafe_descend: estimator unhealthy"}]
+    assert got["mode"][-1]["last_event"]["mode"] == "failsafe_descend"
 
 
 # ------------------------------------------------------------------------------ the ground CLI

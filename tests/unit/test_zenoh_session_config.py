@@ -9,8 +9,11 @@ from pathlib import Path
 
 import pytest
 
+from companion.adapters.zenoh import GroundLink
 from companion.adapters.zenoh.session import build_config
-from companion.config.schema import ConfigError
+from companion.config.params import CompanionConfig
+from companion.config.schema import ConfigError, load
+from companion.core.clock import MonotonicClock
 
 ZCONF = Path(__file__).resolve().parents[2] / "configs" / "zenoh"
 STRICT = {"require_auth": True, "require_acl": True}
@@ -103,3 +106,10 @@ def test_a_client_does_not_listen(tmp_path):
                         password="pw")
     assert get(conf, "connect/endpoints") == ["tcp/10.0.0.5:7447"]
     assert get(conf, "transport/auth/usrpwd/user") == "gcs"
+
+
+def test_telemetry_faster_than_the_tick_is_refused(tmp_path):
+    cfg = load(CompanionConfig, {"tick_hz": 100, "live": {"ground": {"telemetry_hz": 101}}})
+    with pytest.raises(ConfigError, match="live.ground.telemetry_hz: 101.0 is above tick_hz "
+                                          "100.0"):
+        GroundLink(cfg, MonotonicClock())
