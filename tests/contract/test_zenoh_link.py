@@ -322,18 +322,18 @@ def test_telemetry_arrives_at_the_configured_rate(usrpwd_dir, telemetry_hz, tick
         try:
             sub = s.declare_subscriber(K["state"].rsplit("/", 1)[0] + "/**", on_sample)
             link = robot.link
-            for _ in range(200):  # the subscription has reached the robot
-                if all(p.matching_status.matching for p in link._pubs.values()):
-                    break
-                threading.Event().wait(0.01)
+            deadline = time.monotonic() + 20  # until the subscription has reached the robot
+            while not all(p.matching_status.matching for p in link._pubs.values()):
+                assert time.monotonic() < deadline, "the ground subscription never matched"
+                time.sleep(0.01)
             published = 0
             for i in range(1, ticks + 1):
                 published += link.on_tick(i * 4_000_000, _outputs(i), "aerial", 0,
                                           lambda i=i: {"ticks": i})
-                threading.Event().wait(0.001)  # ticks are paced in flight; DROP needs room
+                time.sleep(0.001)  # ticks are paced in flight; DROP needs room
             assert published == expected
             assert complete.wait(10), {t: len(v) for t, v in got.items()}
-            threading.Event().wait(0.2)  # nothing beyond the expected count trickles in
+            time.sleep(0.2)  # nothing beyond the expected count trickles in
             sub.undeclare()
         finally:
             s.close()
