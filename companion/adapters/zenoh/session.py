@@ -12,6 +12,7 @@ not given explicitly, no authentication on a listening session, no access contro
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ import zenoh
 
 from companion.config.schema import ConfigError
 
+log = logging.getLogger("companion.ground")
 # keys whose value is a file the session reads
 _FILE_KEYS = ("transport/auth/usrpwd/dictionary_file",
               "transport/link/tls/root_ca_certificate",
@@ -96,6 +98,11 @@ def build_config(path: str | Path | None, *, mode: str | None = None,
         problems.append("listen/endpoints: not set, so Zenoh would listen on every interface; "
                         "list the endpoints (or [] for none)")
         lst = []
+
+    for ep in lst:  # explicit, so allowed; but it is every interface, the internet's too
+        if "/0.0.0.0:" in ep or "/[::]:" in ep:
+            log.warning("ground link listens on every interface (%s); name the ground "
+                        "network's address instead", ep)
 
     # scouting finds and connects to whatever answers on the network: off unless allowed
     for key in ("scouting/multicast/enabled", "scouting/gossip/enabled"):
