@@ -14,9 +14,10 @@ Commands are Zenoh queries, so each gets its answer on the same exchange; who ma
 the ACL's business (a denied query is dropped by Zenoh before it reaches us, and the sender gets
 no reply). The check runs on Zenoh's callback thread (it is pure and short); an accepted message
 crosses to the service's event loop with `call_soon_threadsafe`, because the mailbox is not
-thread-safe. Telemetry is published from the tick, every k-th tick by integer arithmetic, so the
-rate is exact in ticks and costs the tick one JSON encode and a non-blocking put (congestion
-control DROP: a slow ground link never stalls the control loop).
+thread-safe. Telemetry is published from the tick, on the ticks where floor(k * rate / tick_hz)
+steps up (integers), so the rate is exact in ticks; it costs a publishing tick four small JSON
+encodes and non-blocking puts, about 7 us (congestion control DROP: a slow ground link drops
+samples and never stalls the control loop).
 """
 
 from __future__ import annotations
