@@ -5,5 +5,6 @@
 
 from companion.estimation.mhe.config import MheConfig
 from companion.estimation.mhe.estimator import ContactMhe, MheSolution
+from companion.estimation.mhe.worker import MheResult, MheSample, MheWorker
 
-__all__ = ["ContactMhe", "MheConfig", "MheSolution"]
+__all__ = ["ContactMhe", "MheConfig", "MheResult", "MheSample", "MheSolution", "MheWorker"]

@@ -38,6 +38,9 @@ class MheConfig:
                                 "current normal estimate (F.n >= 0: never pulls)")
     mu_cone: float = param(0.6, "", 0.0, 5.0,
                            "friction coefficient of the cone (pyramid circumscribing it)")
+    cone_stride: int = param(4, "", 1, 50,
+                             "the cone on every this many nodes (and always the newest): F moves "
+                             "little per step, and each node's rows cost solve time")
     cone_release_sigma: float = param(5.0, "", 1.0, 100.0,
                                       "drop the cone when the unconstrained estimate lies this "
                                       "many sigma outside it (a contact on another surface)")
@@ -45,13 +48,21 @@ class MheConfig:
                               desc="wheels: normal = the force with the axle (y_b) and rolling-"
                               "friction components removed; force: the force direction (paper)")
     mu_roll: float = param(0.03, "", 0.0, 0.5, "nominal rolling friction, removed by 'wheels'")
-    roll_speed_eps_mps: float = param(0.02, "m/s", 1e-4, 1.0,
+    mu_roll_spread: float = param(0.3, "", 0.0, 1.0,
+                                  "relative uncertainty of mu_roll (sim profile: +-30 %)")
+    kinematic_floor_rad: float = param(10.0, "rad", 0.0, 10.0,
+                                       "'wheels': error floor of the rolling-direction reading "
+                                       "of the normal (axle offset, bumps); large = force only")
+    surface_avg_s: float = param(1.0, "s", 0.0, 100.0,
+                                 "the surface estimate averages the normal over this long while "
+                                 "the contact holds (a plane does not move; 0 = no averaging)")
+    roll_speed_eps_mps: float = param(0.01, "m/s", 1e-4, 1.0,
                                       "speed over which the rolling friction's sign is smoothed")
     contact_force_min_n: float = param(1.5, "N", 0.0, 100.0,
                                        "normal force below which there is no contact estimate")
     confidence_std_rad: float = param(0.05, "rad", 1e-4, 1.0,
                                       "inclination std at which the confidence reaches 0")
-    converged_std_rad: float = param(0.0175, "rad", 1e-4, 1.0,
+    converged_std_rad: float = param(0.026, "rad", 1e-4, 1.0,
                                      "inclination std below which the estimate may converge")
     converged_hold_s: float = param(0.05, "s", 0.0, 5.0,
                                     "time the contact and std conditions must hold to converge")

@@ -31,6 +31,7 @@ from companion.estimation.mhe.inclination import (
     inclination_of,
     inclination_std,
     normal_from_force,
+    wheel_normal,
 )
 from companion.estimation.mhe.model import (
     C_B,
@@ -61,10 +62,11 @@ _FORMS: dict[tuple, MheForm] = {}
 
 def _form(cfg: MheConfig) -> MheForm:
     """Built once per process and shape (a build is 0.1-1 s of casadi graph work)."""
-    key = (cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad, cfg.thrust_std_frac)
+    key = (cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad, cfg.thrust_std_frac,
+           cfg.cone_stride, cfg.noise_bound_sigma, cfg.force_bound_n)  # bounds live in the form
     if key not in _FORMS:
         _FORMS[key] = MheForm(cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad,
-                              cfg.thrust_std_frac)
+                              cfg.thrust_std_frac, cfg.cone_stride)
     return _FORMS[key]
 
 
@@ -73,11 +75,16 @@ class MheSolution:
     """The estimate at the newest node of the window (`stamp_ns`).
 
     force_w: contact force on the vehicle, world, N (the arm's known force excluded).
-    normal_w: surface normal estimate (unit, world, pointing from the surface to the vehicle).
-    inclination_rad: angle of the normal to the vertical (floor 0, wall pi/2); nan without contact.
-    inclination_std_rad: its std from the force covariance (inf without contact).
+    normal_w: surface normal estimate (unit, world, from the surface to the vehicle): the
+      instantaneous normals of this contact averaged over cfg.surface_avg_s (a plane does not
+      move; the averaging starts afresh with each contact).
+    inclination_rad: angle of normal_w to the vertical (floor 0, wall pi/2); nan without contact.
+    inclination_std_rad: std of the instantaneous normal from the force covariance (inf without
+      contact); the average's is smaller but its errors (disturbance, friction) are correlated.
+    normal_inst_w: this solve's normal alone.
     confidence: 0..1, 1 - std / cfg.confidence_std_rad while in contact, else 0.
-    converged: in contact with std <= cfg.converged_std_rad for cfg.converged_hold_s.
+    converged: in contact with std <= cfg.converged_std_rad for cfg.converged_hold_s, then held
+      until the contact ends (or the cone is released: another surface).
     contact: the normal force exceeds cfg.contact_force_min_n.
     ok: the solver succeeded (else the fields hold the unconstrained filter's estimate).
     status: 'ok', 'warmup' (window not full: the filter's estimate), 'failed: <solver status>'
@@ -87,6 +94,7 @@ class MheSolution:
     stamp_ns: int
     force_w: Vec3
     normal_w: Vec3
+    normal_inst_w: Vec3
     inclination_rad: float
     inclination_std_rad: float
     confidence: float
@@ -130,6 +138,7 @@ class ContactMhe:
                     lbx[o + NX + nu: o + NX + nu + NE] = -k
                     ubx[o + NX + nu: o + NX + nu + NE] = k
         self.lbx, self.ubx = lbx, ubx
+        self.form.set_bounds(lbx, ubx)
         self.reset()
 
     # ------------------------------------------------------------------------------ input
@@ -141,6 +150,9 @@ class ContactMhe:
         self._warm = None  # (total nodes at the solve, z, lam_x, lam_g)
         self._cone: np.ndarray | None = None  # [n, t1, t2] of the constraint, or None
         self._conv_since: int | None = None
+        self._converged = False
+        self._surf: np.ndarray | None = None  # averaged normal of the current contact
+        self._surf_ns = 0
 
     def set_mass(self, mass_kg: float) -> None:
         self.mass = float(mass_kg)
@@ -271,7 +283,7 @@ class ContactMhe:
         pvec = np.concatenate((w[:, C_YP: C_HV + 1].ravel(), steps.ravel(), glob))
         z0, lx0, lg0 = self._warm_start(w, i0)
         z, lx, lg, ok, status, iters = form.solve(
-            pvec, self.lbx, self.ubx, self.cfg.friction_cone and cone is not None, z0, lx0, lg0)
+            pvec, self.cfg.friction_cone and cone is not None, z0, lx0, lg0)
         if ok and np.all(np.isfinite(z)):
             self._warm = (b.total, z, lx, lg)
             return z[n * form.stride: n * form.stride + NX], True, "ok", iters, True
@@ -283,11 +295,12 @@ class ContactMhe:
         n, form, b = self.n, self.form, self.buf
         st = form.stride
         z0 = np.zeros(form.nz)
-        xs = b.xhat[i0: i0 + n + 1]
-        for k in range(n + 1):
-            z0[k * st: k * st + NX] = xs[k]
-            if self.nlp and k < n:
-                z0[k * st + NX] = w[k, C_U1]
+        if self.nlp:  # qrqp does not use a primal guess
+            xs = b.xhat[i0: i0 + n + 1]
+            for k in range(n + 1):
+                z0[k * st: k * st + NX] = xs[k]
+                if k < n:
+                    z0[k * st + NX] = w[k, C_U1]
         if self._warm is None:
             return z0, None, None
         total, zp, lxp, lgp = self._warm
@@ -300,7 +313,10 @@ class ContactMhe:
         lg0 = np.zeros(form.ng)
         nd = form.ng_dyn
         lg0[: nd - s * NX] = lgp[s * NX: nd]
-        lg0[nd: form.ng - s * N_CONE] = lgp[nd + s * N_CONE:]
+        cs = self.cfg.cone_stride
+        if s % cs == 0:  # cone rows sit on every cs-th node: shift their duals with them
+            sc = (s // cs) * N_CONE
+            lg0[nd: form.ng - sc] = lgp[nd + sc:]
         return z0, lx0, lg0
 
     def _finish(self, x, ok: bool, status: str, iters: int, solved: bool,
@@ -312,27 +328,58 @@ class ContactMhe:
         f = np.array(x[6:9], dtype=float)
         v = np.array(x[3:6], dtype=float) * 1e-3
         cov_f = b.phat[i][6:9, 6:9]
-        y_b = row[C_Y: C_Y + 3] if cfg.normal_model == "wheels" else None
-        nrm, fn, spread = normal_from_force(f, y_b, v, cfg.mu_roll, cfg.roll_speed_eps_mps)
-        contact = fn >= cfg.contact_force_min_n and float(np.dot(f, nrm)) > 0.0
-        std = inclination_std(cov_f, fn, spread) if contact else math.inf
-        conf = max(0.0, min(1.0, 1.0 - std / cfg.confidence_std_rad)) if contact else 0.0
-        good = ok and contact and std <= cfg.converged_std_rad
-        if good:
-            if self._conv_since is None:
-                self._conv_since = stamp
+        if cfg.normal_model == "wheels":
+            y_b = row[C_Y: C_Y + 3]
+            cov_v = b.phat[i][3:6, 3:6] * 1e-6
+            nrm, fn, std = wheel_normal(f, cov_f, v, cov_v, y_b, cfg.mu_roll,
+                                        cfg.roll_speed_eps_mps, cfg.mu_roll_spread,
+                                        cfg.kinematic_floor_rad)
         else:
+            y_b = None
+            nrm, fn, spread = normal_from_force(f, None, v, 0.0, 1.0)
+            std = inclination_std(cov_f, fn, spread)
+        contact = fn >= cfg.contact_force_min_n and float(np.dot(f, nrm)) > 0.0
+        std = std if contact else math.inf
+        conf = max(0.0, min(1.0, 1.0 - std / cfg.confidence_std_rad)) if contact else 0.0
+        # converged latches for the contact: the std dips at each rolling reversal (friction of
+        # unknown sign), the surface does not change
+        good = ok and contact and std <= cfg.converged_std_rad
+        if not contact:
+            self._conv_since, self._converged = None, False
+        elif good and self._conv_since is None:
+            self._conv_since = stamp
+        elif not good and not self._converged:
             self._conv_since = None
-        converged = good and (stamp - self._conv_since) * 1e-9 >= cfg.converged_hold_s
+        if good and (stamp - self._conv_since) * 1e-9 >= cfg.converged_hold_s:
+            self._converged = True
+        converged = self._converged and contact
+        surf = self._average(nrm, std, contact and ok, stamp)
         if ok and solved:
             self._update_cone(nrm, conf, y_b, i)
         return MheSolution(
-            stamp_ns=stamp, force_w=tuple(f.tolist()), normal_w=tuple(nrm.tolist()),
-            inclination_rad=inclination_of(nrm) if contact else math.nan,
+            stamp_ns=stamp, force_w=tuple(f.tolist()), normal_w=tuple(surf.tolist()),
+            normal_inst_w=tuple(nrm.tolist()),
+            inclination_rad=inclination_of(surf) if contact else math.nan,
             inclination_std_rad=std, confidence=conf, converged=converged, contact=contact,
             ok=ok, status=status, solve_ms=ms, iterations=iters,
             p_w=tuple((np.asarray(x[0:3]) * 1e-3).tolist()), v_w=tuple(v.tolist()),
             cone_active=self._cone is not None and cfg.friction_cone)
+
+    def _average(self, nrm: np.ndarray, std: float, contact: bool, stamp: int) -> np.ndarray:
+        """Information-weighted (1/std^2) mean of the normals of the current contact, forgetting
+        with time constant surface_avg_s; restarted when the contact ends."""
+        tau = self.cfg.surface_avg_s
+        if not contact or tau <= 0.0 or not math.isfinite(std):
+            self._surf = None
+            return nrm
+        w = 1.0 / max(std, 1e-6) ** 2
+        if self._surf is None:
+            self._surf = w * nrm
+        else:
+            decay = math.exp(-(stamp - self._surf_ns) * 1e-9 / tau)
+            self._surf = decay * self._surf + w * nrm
+        self._surf_ns = stamp
+        return self._surf / np.linalg.norm(self._surf)
 
     def _update_cone(self, nrm: np.ndarray, conf: float, y_b, i: int) -> None:
         """Follow a confident normal; hold it through a contact loss (so the force shrinks to the
@@ -357,3 +404,4 @@ class ContactMhe:
                 out |= float(dd @ f) > k * math.sqrt(float(dd @ cov @ dd))
         if out:
             self._cone = None
+            self._converged, self._conv_since, self._surf = False, None, None

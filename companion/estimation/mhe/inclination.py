@@ -8,6 +8,14 @@ friction along the heading. `wheels` therefore removes the axle component (y_b l
 surface, paper: y_r parallel to y_b) and adds back the nominal rolling friction
 mu_r |F_n| s_hat (s_hat: the rolling direction, the sign smoothed over `speed_eps`); `force` is
 the paper's reading. gamma = acos(n_z).
+
+With wheels the normal can only turn about the axle, and two independent readings of that one
+angle exist: the force's (error: its noise, the rolling friction's +-30 % spread, and near a
+reversal the friction's unknown sign: +-mu_r rad) and the rolling direction's (the velocity lies in
+the surface: n = y_b x s_hat; error: the velocity's noise across the surface over the speed).
+`wheel_normal` fuses the two angles by their variances; a reversal leaves the force's reading
+alone, fast rolling leans on the kinematic one. It assumes the axle passes through the tracked
+body origin (sim profile: axle_offset_b = 0); else set `kinematic_floor_rad` large.
 """
 
 from __future__ import annotations
@@ -36,6 +44,30 @@ def normal_from_force(f_w: np.ndarray, y_b: np.ndarray | None, v_w: np.ndarray |
     n = raw / mag if mag > 1e-12 else np.array((0.0, 0.0, 1.0))
     d = np.cross(y_b, n)  # the normal can only turn about the axle
     return n, mag, d
+
+
+def wheel_normal(f_w: np.ndarray, cov_f: np.ndarray, v_w: np.ndarray, cov_v: np.ndarray,
+                 y_b: np.ndarray, mu_roll: float, speed_eps: float, mu_spread: float,
+                 kin_floor: float) -> tuple[np.ndarray, float, float]:
+    """(n_hat, |F_n| estimate, std of the normal's angle about the axle, rad)."""
+    n_f, mag, d = normal_from_force(f_w, y_b, v_w, mu_roll, speed_eps)
+    if mag <= 1e-12:
+        return n_f, mag, math.inf
+    s = v_w - np.dot(v_w, y_b) * y_b
+    sp = float(np.linalg.norm(s))
+    th = math.tanh(sp / speed_eps)
+    var_f = (float(d @ cov_f @ d) / (mag * mag) + (mu_spread * mu_roll * th) ** 2
+             + (mu_roll * (1.0 - th)) ** 2)
+    if sp < 1e-6:
+        return n_f, mag, math.sqrt(var_f)
+    n_k = np.cross(y_b, s / sp)
+    if np.dot(n_k, n_f) < 0.0:
+        n_k = -n_k
+    var_k = float(n_f @ cov_v @ n_f) / (sp * sp) + kin_floor * kin_floor
+    phi = math.atan2(float(np.dot(np.cross(n_f, n_k), y_b)), float(np.dot(n_f, n_k)))
+    w = var_f / (var_f + var_k)
+    n = math.cos(w * phi) * n_f + math.sin(w * phi) * np.cross(y_b, n_f)
+    return n, mag, math.sqrt(var_f * var_k / (var_f + var_k))
 
 
 def inclination_std(cov_f: np.ndarray, fn_mag: float, spread) -> float:

@@ -37,7 +37,8 @@ class MheForm:
     """One horizon's optimisation problem and its solver; `kind` 'qp' (qrqp) or 'nlp' (ipopt)."""
 
     def __init__(self, horizon: int, kind: str = "qp", max_iter: int = 50,
-                 tilt_std_rad: float = 0.0015, thrust_std_frac: float = 0.005):
+                 tilt_std_rad: float = 0.0015, thrust_std_frac: float = 0.005,
+                 cone_stride: int = 1):
         self.n = n = horizon
         self.kind = kind
         nu = NU if kind == "nlp" else 0
@@ -68,8 +69,9 @@ class MheForm:
             cost += ca.sumsqr((yp - x[0:3]) / s_p) + hv * ca.sumsqr((yv - x[3:6]) / s_v)
             f = x[6:9]
             fn = ca.dot(nvec, f)
-            g_cone += [fn, mu * fn - ca.dot(t1, f), mu * fn + ca.dot(t1, f),
-                       mu * fn - ca.dot(t2, f), mu * fn + ca.dot(t2, f)]
+            if (n - k) % cone_stride == 0:  # counted from the newest node, which always has it
+                g_cone += [fn, mu * fn - ca.dot(t1, f), mu * fn + ca.dot(t1, f),
+                           mu * fn - ca.dot(t2, f), mu * fn + ca.dot(t2, f)]
             if k == n:
                 break
             base = k * self.stride + NX
@@ -97,6 +99,7 @@ class MheForm:
         cost += ca.dot(dx0, ca.mtimes(w_arr, dx0))
         g = ca.vertcat(*g_dyn, *g_cone)
         self.ng_dyn = NX * n
+        self.cone_nodes = len(g_cone) // N_CONE
         self.ng = g.shape[0]
         prob = {"x": z, "p": p, "f": cost, "g": g}
         if kind == "nlp":
@@ -109,17 +112,26 @@ class MheForm:
                     "error_on_fail": False, "max_iter": max_iter}
             self.solver = ca.qpsol("mhe_qp", "qrqp", prob, opts)
         self.lbg_dyn = np.zeros(self.ng_dyn)
+        nc = self.ng - self.ng_dyn
+        # bounds as prebuilt DMs: converting a numpy array costs ~70 us per 1000 numbers, a
+        # third of a solve; only p and the duals change per call
+        self._lbg = {on: ca.DM(np.concatenate((self.lbg_dyn, np.zeros(nc) if on
+                                               else np.full(nc, -np.inf)))) for on in (0, 1)}
+        self._ubg = ca.DM(np.concatenate((self.lbg_dyn, np.full(nc, np.inf))))
+        self._bx: tuple | None = None
 
-    def solve(self, pvec, lbx, ubx, cone_on: bool, z0, lam_x0, lam_g0):
-        lbg = np.concatenate((self.lbg_dyn, np.zeros(self.ng - self.ng_dyn) if cone_on
-                              else np.full(self.ng - self.ng_dyn, -np.inf)))
-        ubg = np.concatenate((self.lbg_dyn, np.full(self.ng - self.ng_dyn, np.inf)))
-        args = {"p": pvec, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "x0": z0}
-        if lam_x0 is not None:
-            args["lam_x0"] = lam_x0
-            args["lam_g0"] = lam_g0
-        r = self.solver(**args)
+    def set_bounds(self, lbx: np.ndarray, ubx: np.ndarray) -> None:
+        self._bx = (ca.DM(lbx), ca.DM(ubx))
+
+    def solve(self, pvec, cone_on: bool, z0, lam_x0, lam_g0):
+        """One solve; z0 (the primal guess) is used by ipopt only: qrqp is an active-set method
+        whose start is the active set of the duals."""
+        x0 = ca.DM(z0) if self.kind == "nlp" else ca.DM()
+        lx = ca.DM() if lam_x0 is None else ca.DM(lam_x0)
+        lg = ca.DM() if lam_g0 is None else ca.DM(lam_g0)
+        r = self.solver.call([x0, ca.DM(pvec), self._bx[0], self._bx[1],
+                              self._lbg[int(cone_on)], self._ubg, lx, lg])
         st = self.solver.stats()
-        return (np.asarray(r["x"]).ravel(), np.asarray(r["lam_x"]).ravel(),
-                np.asarray(r["lam_g"]).ravel(), bool(st.get("success", False)),
-                str(st.get("return_status", "")), int(st.get("iter_count", -1)))
+        return (r[0].full().ravel(), r[3].full().ravel(), r[4].full().ravel(),
+                bool(st.get("success", False)), str(st.get("return_status", "")),
+                int(st.get("iter_count", -1)))

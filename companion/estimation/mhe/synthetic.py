@@ -55,7 +55,7 @@ def _smoothstep(x):
 def make_stream(gamma_deg: float = 60.0, seed: int = 0, t_approach: float = 1.0,
                 t_roll: float = 3.0, t_loss: float | None = None, fn0: float = 8.0,
                 azimuth_deg: float = 30.0, rate_hz: float = 240.0, noise: bool = True,
-                heading0_deg: float = 0.0) -> Stream:
+                heading0_deg: float = 0.0, disturbance_n: float = 0.1) -> Stream:
     rng = np.random.default_rng(seed)
     veh = VehicleModel()
     m_nom = veh.mass_kg + 0.18
@@ -100,7 +100,7 @@ def make_stream(gamma_deg: float = 60.0, seed: int = 0, t_approach: float = 1.0,
         ou = np.zeros(3)
         phi = math.exp(-1.0 / rate_hz)
         for k in range(k_n):
-            ou = phi * ou + 0.1 * math.sqrt(1 - phi * phi) * rng.normal(size=3)
+            ou = phi * ou + disturbance_n * math.sqrt(1 - phi * phi) * rng.normal(size=3)
             f_un[k] = ou
         f_un[:, 0:2] -= 0.3 * v[:, 0:2]
     need = m_true * a + m_true * G * np.array((0, 0, 1.0)) - f_arm - f_un  # T + F_contact
