@@ -4,8 +4,9 @@
                   [--json]
     companion run --config FILE [--scenario NAME] [--set KEY=VALUE ...] [--log FILE]
                                        the live service (the systemd unit runs this)
-    companion replay LOG.mcap [--set KEY=VALUE ...]   the logged inputs through the pipeline
-                                       again: exact (bit for bit) or counterfactual
+    companion replay LOG.mcap [--set KEY=VALUE ...] [--plot PNG] [--json]
+                                       the logged inputs through the pipeline again: exact
+                                       (bit for bit) or counterfactual; summary plots
     companion log recover SRC [DST]    a log cut short by a crash, made whole again
     companion preflight --config FILE  PX4's parameters that matter, and what to change
     companion check-config FILE        validate a companion config file (field, value, reason)
@@ -48,10 +49,17 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--log", type=Path, help="MCAP log (default: live.log_dir/flight-TIME.mcap)")
 
     rp = sub.add_parser("replay", help="feed a log's inputs through the pipeline again")
-    rp.add_argument("log", type=Path)
+    rp.add_argument("log", type=Path, nargs="+",
+                    help="the log (its rotated parts NAME.0001.mcap, ... are picked up), or "
+                    "the files of one run in order")
     rp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="counterfactual: change a parameter and see how the outputs move")
     rp.add_argument("--json", action="store_true")
+    rp.add_argument("--plot", type=Path, metavar="PNG",
+                    help="summary plots: tracking, estimates, modes, timings")
+    rp.add_argument("--progress", choices=("auto", "always", "never"), default="auto",
+                    help="progress bar on stderr (auto: on a terminal, for logs that take "
+                    "more than a second)")
 
     lg = sub.add_parser("log", help="log tools")
     lsub = lg.add_subparsers(dest="log_cmd", required=True)
@@ -126,38 +134,36 @@ def _load_config(path: Path, overrides: list[str], scenario: str | None = None):
 
 
 def _replay(args) -> int:
-    import dataclasses
+    from companion.replay import Progress, replay, summary, summary_plots
 
-    from companion.replay import replay
-
-    def progress(i: int, n: int) -> None:
-        if not args.json:
-            print(f"\r  tick {i}/{n}", end="", file=sys.stderr, flush=True)
-
-    rep = replay(args.log, args.overrides, progress=progress)
-    if not args.json:
-        print("\r", end="", file=sys.stderr, flush=True)
-    summary = {"ticks": rep.ticks, "outputs_compared": rep.outputs_compared,
-               "mismatches": rep.mismatches, "missing_inputs": rep.missing_inputs,
-               "exact": rep.exact, "replay_rtf": rep.replay_rtf,
-               "setpoint_angle_max_deg": rep.setpoint_angle_max_deg,
-               "thrust_diff_max": rep.thrust_diff_max,
-               "estimate_pos_diff_max_m": rep.estimate_pos_diff_max_m,
-               "first_difference": dataclasses.asdict(rep.first) if rep.first else None}
+    bar = None
+    if args.progress == "always" or (args.progress == "auto" and sys.stderr.isatty()):
+        bar = Progress(after_s=0.0 if args.progress == "always" else 1.0)
+    logs = args.log[0] if len(args.log) == 1 else list(args.log)
+    rep = replay(logs, args.overrides, progress=bar, trace=args.plot is not None)
+    if bar is not None:
+        bar.close()
+    out = summary(rep)
+    if args.plot is not None:
+        out["plot"] = str(summary_plots(rep, args.plot, title=args.log[0].name))
     if args.json:
-        print(json.dumps(_finite(summary), default=str, sort_keys=True))
+        print(json.dumps(_finite(out), default=str, sort_keys=True))
     else:
-        print(f"{args.log}: {rep.ticks} ticks, {rep.outputs_compared} outputs compared, "
-              f"{rep.mismatches} differ, {rep.missing_inputs} inputs missing "
-              f"({rep.replay_rtf:.0f}x real time)")
+        print(f"{args.log[0]}: {rep.ticks} ticks ({rep.log_span_s:.1f} s), "
+              f"{rep.outputs_compared} outputs compared, {rep.mismatches} differ, "
+              f"{rep.missing_inputs} inputs missing ({rep.replay_rtf:.1f}x real time)")
+        if rep.ticks:
+            tm = rep.timing()
+            print(f"  per tick: decode p50 {tm['decode_p50_us']:.0f} us, step p50 "
+                  f"{tm['step_p50_us']:.0f} us, compare p50 {tm['compare_p50_us']:.0f} us")
         if rep.first:
-            d = rep.first
-            print(f"  first difference: tick {d.tick} ({d.t_ns * 1e-9:.3f} s) {d.topic}.{d.field}"
-                  f": logged {d.logged!r}, replayed {d.replayed!r}")
+            print("  " + rep.first.describe().replace("\n", "\n  "))
         if args.overrides:
             print(f"  moved: setpoint attitude up to {rep.setpoint_angle_max_deg:.3f} deg, "
                   f"thrust up to {rep.thrust_diff_max:.4f}, estimate up to "
                   f"{rep.estimate_pos_diff_max_m * 1000:.2f} mm")
+        if args.plot is not None:
+            print(f"  plot {out['plot']}")
     return 0 if rep.exact or args.overrides else 1
 
 

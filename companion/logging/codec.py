@@ -62,15 +62,93 @@ def encode(msg: Any) -> bytes:
     `null` in the output means a `None` field, a non-finite float, or those four letters inside
     a string. When the message's `None` fields account for every `null` there is no non-finite
     float and the fast bytes are the answer (a message with an optional field left `None`, like
-    `JointGoals.gripper`, stays on the fast path); otherwise it is redone through `_plain`, which
-    spells non-finite floats out and keeps `None` as `null`.
+    `JointGoals.gripper`, stays on the fast path); otherwise it is redone through the type's
+    generated `_plainer` (or `_plain`), which spells non-finite floats out and keeps `None` as
+    `null`. A type seen once with a non-finite float (a field not in use, NaN) goes straight
+    to its plainer from then on; the bytes are the same either way.
     """
+    cls = type(msg)
+    if cls in _NONFINITE_SEEN:
+        return orjson.dumps(_PLAINERS[cls](msg))
     data = orjson.dumps(msg)
     if b"null" in data:
-        count = _NONE_COUNTERS.get(type(msg))
+        count = _NONE_COUNTERS.get(cls)
         if count is None or data.count(b"null") != count(msg):
-            data = orjson.dumps(_plain(msg))
+            plain = _PLAINERS.get(cls)
+            if plain is None:
+                return orjson.dumps(_plain(msg))
+            # a type that holds NaN once (a field not in use) mostly does: skip the first try
+            _NONFINITE_SEEN.add(cls)
+            data = orjson.dumps(plain(msg))
     return data
+
+
+_NONFINITE_SEEN: set[type] = set()
+
+
+def _nonfinite_text(x: float) -> str:
+    return NAN_TEXT if x != x else (POS_INF_TEXT if x > 0 else NEG_INF_TEXT)
+
+
+def _fin_floats(t: tuple) -> Any:
+    """A tuple of floats as is when all are finite (their sum is then finite too, but for an
+    overflow, which only costs the slow branch), else as a list with non-finite ones spelt."""
+    s = sum(t)
+    if s - s == 0.0:
+        return t
+    return [x if x - x == 0.0 else _nonfinite_text(x) for x in t]
+
+
+def _plainer(cls: type) -> Callable[[Any], Any]:
+    """A generated `_plain` for one message type: a dict of its fields in order (orjson writes
+    nested messages without floats and the tuples itself) with non-finite floats spelt out,
+    the finiteness tests inlined; about 4x faster than the generic walk. Fields of a type it
+    does not know take `_plain`."""
+    hints = typing.get_type_hints(cls)
+    env: dict[str, Any] = {"_nf": _nonfinite_text, "_fix": _fin_floats, "_plain": _plain}
+    items = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        opt = _optional(hint)
+        inner = [a for a in typing.get_args(hint) if a is not type(None)] if opt else [hint]
+        h = inner[0] if len(inner) == 1 else None
+        v = f"m.{f.name}"
+        if h is float:
+            # x - x is 0.0 for a finite float (or an int) and NaN for NaN/inf
+            expr = f"(x if (x := {v}) - x == 0.0 else _nf(x))"
+        elif h is not None and _float_tuple_hint(h):
+            # all finite if their sum is (an overflow only costs the slower branch)
+            expr = f"(x if (s := sum(x := {v})) - s == 0.0 else _fix(x))"
+        elif h is not None and dataclasses.is_dataclass(h) and _has_float_hint(h, top=True):
+            env[f"_p_{f.name}"] = _plainer(h)
+            expr = f"_p_{f.name}({v})"
+        elif h is not None and not _has_float_hint(h, top=True):
+            expr = v  # ints, strings, bools, tuples and messages of them: orjson writes them
+        else:
+            expr = f"_plain({v})"
+            opt = False
+        if opt:
+            expr = f"(None if (x := {v}) is None else {expr})"
+        items.append(f"{f.name!r}: {expr}")
+    src = "def plain(m):\n    return {" + ", ".join(items) + "}\n"
+    exec(compile(src, f"<plain {cls.__name__}>", "exec"), env)
+    return env["plain"]
+
+
+def _float_tuple_hint(hint: Any) -> bool:
+    if typing.get_origin(hint) is not tuple:
+        return False
+    args = [a for a in typing.get_args(hint) if a is not Ellipsis]
+    return bool(args) and all(a is float for a in args)
+
+
+def _has_float_hint(hint: Any, top: bool = False) -> bool:
+    """True if a value of this hint may hold a float (inside nested messages too)."""
+    if hint is float:
+        return True
+    if dataclasses.is_dataclass(hint):
+        return any(_has_float_hint(h) for h in typing.get_type_hints(hint).values())
+    return any(_has_float_hint(a) for a in typing.get_args(hint) if a is not Ellipsis)
 
 
 def _optional(hint: Any) -> bool:
@@ -167,7 +245,7 @@ def _converter(hint: Any) -> Conv:
                 return _float_tuple
             if conv is None:
                 return tuple
-            return lambda xs: tuple([conv(x) for x in xs])
+            return lambda xs: tuple(map(conv, xs))
         convs = [_converter(a) for a in args]
         n = len(convs)
         if all(c is _float for c in convs):
@@ -178,6 +256,15 @@ def _converter(hint: Any) -> Conv:
                 return _float_tuple(xs)
 
             return fixed_floats
+
+        if all(c is None for c in convs):
+
+            def fixed_plain(xs: list) -> tuple:
+                if len(xs) != n:
+                    raise ValueError(f"expected {n} values, got {len(xs)}")
+                return tuple(xs)
+
+            return fixed_plain
 
         def fixed(xs: list) -> tuple:
             if len(xs) != n:
@@ -280,7 +367,9 @@ def to_plain(msg: Any) -> Any:
 
 # build every decoder at import: a bad hint in msgs fails here, not in the middle of a replay
 _NONE_COUNTERS: dict[type, Callable[[Any], int]] = {}
+_PLAINERS: dict[type, Callable[[Any], Any]] = {}
 for _cls in MESSAGE_TYPES.values():
     _dataclass_decoder(_cls)
+    _PLAINERS[_cls] = _plainer(_cls)
     if (_counter := _none_counter(_cls)) is not None:
         _NONE_COUNTERS[_cls] = _counter

@@ -87,11 +87,11 @@ def _chunk_data(body: bytes) -> bytes:
     return data
 
 
-def _inner(data: bytes) -> list[tuple[int, Any]]:
+def _inner(data: bytes, skip: set[int] | frozenset = frozenset()) -> list[tuple[int, Any]]:
     """(opcode, payload) of the records in a chunk: a message's payload is (channel, sequence,
     log time, publish time, data), cut out with one struct call (the mcap library's generic
     record reader costs about 7 us a message, which a 50x replay cannot pay); any other
-    record's is its body."""
+    record's is its body. Messages on the channels in `skip` are left out."""
     out: list[tuple[int, Any]] = []
     append = out.append
     pos, end = 0, len(data)
@@ -105,19 +105,22 @@ def _inner(data: bytes) -> list[tuple[int, Any]]:
             raise _Torn
         if opcode == message:
             ch, seq, log_time, pub_time = msg_head(data, body)
-            append((message, (ch, seq, log_time, pub_time, data[body + 22:pos])))
+            if ch not in skip:
+                append((message, (ch, seq, log_time, pub_time, data[body + 22:pos])))
         else:
             append((opcode, data[body:pos]))
     return out
 
 
-def _scan(f: IO[bytes]) -> Iterator[tuple[int, Any]]:
+def _scan(f: IO[bytes], skip: set[int] | frozenset = frozenset()
+          ) -> Iterator[tuple[int, Any]]:
     """(opcode, payload) of every data-section record, chunks opened (see `_inner`), ending
     without an error where the file ends, even inside a record.
 
     Stops at DataEnd: the summary after it repeats schemas and channels and holds no messages.
     A chunk is read and checked whole before any of its records is yielded, so a torn chunk
-    yields nothing.
+    yields nothing. Messages on the channels in `skip` (a set the caller may grow as it
+    reads channel records) are left out of the chunks read after it holds them.
     """
     if f.read(8) != MAGIC:
         return
@@ -139,7 +142,7 @@ def _scan(f: IO[bytes]) -> Iterator[tuple[int, Any]]:
             return
         if opcode == chunk:
             try:
-                inner = _inner(_chunk_data(body))
+                inner = _inner(_chunk_data(body), skip)
             except (_Torn, *_TAIL_ERRORS):
                 # a torn or corrupt chunk: everything before it has been returned
                 return
@@ -210,31 +213,40 @@ def read_raw(path: Path, *, topics: set[str] | None = None, viz: bool = False
     `decoder(data)` gives what `read_log` yields. For readers that decode only some messages
     (replay compares logged outputs as bytes)."""
     with open(path, "rb") as f:
-        decoders: dict[int, tuple[str, Callable[[bytes], Any]]] = {}
-        schema_names: dict[int, str] = {}
-        message, schema, channel = Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL
-        get = decoders.get
-        for opcode, payload in _scan(f):
-            if opcode == message:
-                entry = get(payload[0])
-                if entry is not None:  # else a channel we chose to skip (or never saw)
-                    yield entry[0], payload[2], entry[1], payload[4]
-            elif opcode == schema:
-                rec = _parse(opcode, payload)
-                schema_names[rec.id] = rec.name
-            elif opcode == channel:
-                rec = _parse(opcode, payload)
-                if topics is not None and rec.topic not in topics:
-                    continue
-                name = schema_names.get(rec.schema_id, "")
-                cls = schemas.type_for_schema(name)
-                if cls is None and name.startswith(schemas.SCHEMA_PREFIX):
-                    raise ValueError(f"{rec.topic}: unknown message type {name!r}; "
-                                     "the log is newer than this code")
-                if cls is None and not viz:
-                    continue
-                decoders[rec.id] = (rec.topic, codec.decoder(cls) if cls else
-                                    functools.partial(RawMessage, name))
+        yield from iter_raw(f, topics=topics, viz=viz)
+
+
+def iter_raw(f: IO[bytes], *, topics: set[str] | None = None, viz: bool = False
+             ) -> Iterator[tuple[str, int, Callable[[bytes], Any], bytes]]:
+    """`read_raw` on an open binary file (whose `tell()` shows how far the walk has got)."""
+    decoders: dict[int, tuple[str, Callable[[bytes], Any]]] = {}
+    schema_names: dict[int, str] = {}
+    skipped: set[int] = set()  # channels not asked for: not even cut out of later chunks
+    message, schema, channel = Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL
+    get = decoders.get
+    for opcode, payload in _scan(f, skipped):
+        if opcode == message:
+            entry = get(payload[0])
+            if entry is not None:  # else a channel we chose to skip (or never saw)
+                yield entry[0], payload[2], entry[1], payload[4]
+        elif opcode == schema:
+            rec = _parse(opcode, payload)
+            schema_names[rec.id] = rec.name
+        elif opcode == channel:
+            rec = _parse(opcode, payload)
+            if topics is not None and rec.topic not in topics:
+                skipped.add(rec.id)
+                continue
+            name = schema_names.get(rec.schema_id, "")
+            cls = schemas.type_for_schema(name)
+            if cls is None and name.startswith(schemas.SCHEMA_PREFIX):
+                raise ValueError(f"{rec.topic}: unknown message type {name!r}; "
+                                 "the log is newer than this code")
+            if cls is None and not viz:
+                skipped.add(rec.id)
+                continue
+            decoders[rec.id] = (rec.topic, codec.decoder(cls) if cls else
+                                functools.partial(RawMessage, name))
 
 
 def read_metadata(path: Path) -> dict[str, dict[str, str]]:

@@ -25,14 +25,17 @@ import atexit
 import collections
 import contextlib
 import dataclasses
+import errno
 import logging
 import os
+import re
 import struct
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import IO, Any
 
 import orjson
@@ -68,6 +71,7 @@ class LogStats:
     flushes: int
     failed: bool
     error: str | None
+    parts: int = 1  # files written (more than one when the log rotated)
 
 
 def _text(value: Any) -> str:
@@ -115,26 +119,63 @@ def _parts(out: msgs.Outputs) -> list[Any]:
     return items
 
 
+def part_path(path: str | os.PathLike, index: int) -> Path:
+    """The file of part `index` of a rotated log: part 0 is `path` itself, then
+    NAME.0001.mcap, NAME.0002.mcap, ..."""
+    p = Path(path)
+    return p if index == 0 else p.with_name(f"{p.stem}.{index:04d}{p.suffix}")
+
+
+def rotated_paths(path: str | os.PathLike) -> list[Path]:
+    """The files of a log in order: `path`, then the parts the writer rotated to (if any)."""
+    p = Path(path)
+    pat = re.compile(re.escape(p.stem) + r"\.(\d{4,})" + re.escape(p.suffix) + "$")
+    parts = sorted((int(m.group(1)), q) for q in p.parent.glob(f"{p.stem}.*{p.suffix}")
+                   if (m := pat.match(q.name)))
+    return [p] + [q for _, q in parts]
+
+
+class LowDiskSpace(OSError):
+    """The disk is nearly full: the log was finished (a valid file) and stopped."""
+
+
+_INPUT_TOPICS = frozenset(t for t in msgs.TOPIC.values() if t.startswith("/in/"))
+_CHECK_SIZE_EVERY = 64  # messages
+
+
 class _Sink:
-    """Owns the mcap Writer: encoded messages in; chunks and periodic flushes out. Runs on the
-    writer thread, or in the log process."""
+    """Owns the mcap Writer: encoded messages in; chunks, periodic flushes, rotation to the next
+    file and the free-space guard out. Runs on the writer thread, or in the log process.
+
+    Rotation (`rotate_size`, `rotate_period_ns` of log time) finishes the current file (summary,
+    footer: each part is a complete log with the metadata, schemas and channels) and goes on in
+    the next part, before the next input message, so a tick's record and outputs stay in one
+    part; sequence numbers go on across parts. The part boundary depends on the log's content
+    (log time) or on where chunks ended (size), never on the order of threads.
+    """
 
     def __init__(self, file: IO[bytes], records: dict[str, dict[str, str]], chunk_size: int,
-                 flush_period_s: float, compression: str) -> None:
+                 flush_period_s: float, compression: str, *, path: str | None = None,
+                 rotate_size: int = 0, rotate_period_s: float = 0.0,
+                 min_free_bytes: int = 0) -> None:
         self.file = file
-        w = self.writer = Writer(file, chunk_size=chunk_size,
-                                 compression=_COMPRESSION[compression])
-        w.start(PROFILE, LIBRARY)
-        # metadata first: it is written outside chunks, so even a file cut after a few bytes
-        # says which config, seed and revision it came from
-        for name, data in records.items():
-            w.add_metadata(name, data)
-        self.channels: dict[str, int] = {}
-        for spec in schemas.message_channels() + schemas.viz_channels():
-            sid = w.register_schema(spec.schema_name, schemas.SCHEMA_ENCODING, spec.schema_bytes)
-            self.channels[spec.topic] = w.register_channel(spec.topic, schemas.MESSAGE_ENCODING,
-                                                           sid)
-        self.seq = dict.fromkeys(self.channels, 0)
+        self.records = records
+        self.chunk_size, self.compression = chunk_size, compression
+        self.path = path
+        self.rotate_size = rotate_size if path else 0
+        self.rotate_period_ns = round(rotate_period_s * 1e9) if path else 0
+        # the guard needs a directory on a real file system (not /dev/full, not a file object)
+        self.min_free = min_free_bytes if path and _on_disk(path) else 0
+        self.part = 0
+        self.part_t0: int | None = None
+        self.done_bytes = 0  # bytes of the parts already finished
+        self.n = 0
+        self.seq: dict[str, int] = {}
+        if path:
+            for old in rotated_paths(path)[1:]:  # parts of an earlier run of the same name
+                with contextlib.suppress(OSError):
+                    old.unlink()
+        self._open_part()
         # flush a bit early so that queueing delay + write time still stay within the period
         self.period = max(flush_period_s * 0.9 - _POLL_S, _POLL_S)
         self.next_flush = time.monotonic() + self.period
@@ -142,14 +183,59 @@ class _Sink:
         self.flushes = 0
         self.bytes = 0
 
+    def _open_part(self) -> None:
+        w = self.writer = Writer(self.file, chunk_size=self.chunk_size,
+                                 compression=_COMPRESSION[self.compression])
+        w.start(PROFILE, LIBRARY)
+        # metadata first: it is written outside chunks, so even a file cut after a few bytes
+        # says which config, seed and revision it came from
+        for name, data in self.records.items():
+            if name == "companion.log" and self.part:
+                data = {**data, "part": str(self.part)}
+            w.add_metadata(name, data)
+        self.channels: dict[str, int] = {}
+        for spec in schemas.message_channels() + schemas.viz_channels():
+            sid = w.register_schema(spec.schema_name, schemas.SCHEMA_ENCODING, spec.schema_bytes)
+            self.channels[spec.topic] = w.register_channel(spec.topic, schemas.MESSAGE_ENCODING,
+                                                           sid)
+            self.seq.setdefault(spec.topic, 0)
+        self.part_t0 = None
+
+    def _rotate(self) -> None:
+        self.writer.finish()
+        self.file.flush()
+        self.done_bytes += self.file.tell()
+        self.file.close()
+        self.part += 1
+        self.file = open(part_path(self.path, self.part), "wb")  # noqa: SIM115
+        self._open_part()
+        self.unflushed = False
+
+    def _want_rotation(self, topic: str, log_time: int) -> bool:
+        period, size = self.rotate_period_ns, self.rotate_size
+        over = 0.0
+        if period:
+            if self.part_t0 is None:
+                self.part_t0 = log_time
+            over = (log_time - self.part_t0) / period
+        if size and self.n % _CHECK_SIZE_EVERY == 0:
+            over = max(over, self.file.tell() / size)
+        # at a tick boundary (before an input), or anywhere once well past the limit
+        return over >= 2.0 or (over >= 1.0 and topic in _INPUT_TOPICS)
+
     def put(self, topic: str, data: bytes, log_time: int) -> None:
+        self.n += 1
+        if (self.rotate_period_ns or self.rotate_size) and self._want_rotation(topic, log_time):
+            self._rotate()
+            self.part_t0 = log_time
         s = self.seq[topic] = self.seq[topic] + 1
         self.writer.add_message(self.channels[topic], log_time, data, log_time, s)
         self.unflushed = True
 
     def keep_time(self) -> bool:
         """Flush if the period is up; otherwise, with nothing pending, restart the period (it
-        runs from the first unflushed message). True if it flushed."""
+        runs from the first unflushed message). True if it flushed. Raises LowDiskSpace (the
+        file finished first) when the disk runs low."""
         now = time.monotonic()
         if not self.unflushed:
             self.next_flush = now + self.period
@@ -160,8 +246,19 @@ class _Sink:
         self.flushes += 1
         self.unflushed = False
         self.next_flush = now + self.period
-        self.bytes = self.file.tell()
+        self.bytes = self.done_bytes + self.file.tell()
+        if self.min_free:
+            self._check_space()
         return True
+
+    def _check_space(self) -> None:
+        st = os.statvfs(os.path.dirname(os.path.abspath(self.path)))
+        free = st.f_bavail * st.f_frsize
+        if free < self.min_free:
+            self.finish()
+            raise LowDiskSpace(errno.ENOSPC, f"only {free / 1e6:.1f} MB free for "
+                               f"{self.path} (log.min_free_bytes = {self.min_free / 1e6:.1f} MB):"
+                               " the log file was finished and logging stopped")
 
     def wait_s(self) -> float:
         return min(_POLL_S, max(self.next_flush - time.monotonic(), 0.0))
@@ -169,7 +266,18 @@ class _Sink:
     def finish(self) -> None:
         self.writer.finish()
         self.file.flush()
-        self.bytes = self.file.tell()
+        self.bytes = self.done_bytes + self.file.tell()
+
+
+def _on_disk(path: str) -> bool:
+    """A regular file (or one still to be made) on a file system that reports its size."""
+    if os.path.exists(path) and not os.path.isfile(path):
+        return False
+    try:
+        st = os.statvfs(os.path.dirname(os.path.abspath(path)))
+    except OSError:
+        return False
+    return st.f_blocks > 0
 
 
 def _encoded(msg: Any, topic_of: dict[type, str]) -> list[tuple[str, bytes]]:
@@ -226,7 +334,10 @@ def _log_process_main() -> None:
         setup = orjson.loads(_read_exact(inp, _FRAME.unpack(head)[0]) or b"{}")
         f = open(setup["path"], "wb")  # noqa: SIM115
         sink = _Sink(f, setup["records"], setup["chunk_size"], setup["flush_period_s"],
-                     setup["compression"])
+                     setup["compression"], path=setup["path"],
+                     rotate_size=setup["rotate_size_bytes"],
+                     rotate_period_s=setup["rotate_period_s"],
+                     min_free_bytes=setup["min_free_bytes"])
         while True:
             ready, _, _ = select.select([inp], [], [], sink.wait_s())
             if ready:
@@ -239,12 +350,14 @@ def _log_process_main() -> None:
                     break  # the parent died mid-frame: keep what came whole
                 for topic, log_time, data in pickle.loads(body):
                     sink.put(topic, data, log_time)
+                    f = sink.file  # rotation opens the next part
             if sink.keep_time():
-                report("stats", bytes=sink.bytes, flushes=sink.flushes)
+                report("stats", bytes=sink.bytes, flushes=sink.flushes, parts=sink.part + 1)
         sink.finish()
+        f = sink.file
         f.close()
         f = None
-        report("done", bytes=sink.bytes, flushes=sink.flushes)
+        report("done", bytes=sink.bytes, flushes=sink.flushes, parts=sink.part + 1)
     except Exception as exc:
         report("error", error=f"{type(exc).__name__}: {exc}")
         if f is not None:
@@ -294,6 +407,9 @@ class McapLog:
         self._topic_of = dict(msgs.TOPIC)
         self._file: IO[bytes] | None = None
         self._owns_file = False
+        self._sink: _Sink | None = None
+        self._parts = 1
+        self._path = os.fspath(path) if isinstance(path, str | os.PathLike) else None
         if backend == "process":
             if not isinstance(path, str | os.PathLike):
                 raise TypeError("the process backend needs a path, not a file object")
@@ -330,7 +446,8 @@ class McapLog:
     def stats(self) -> LogStats:
         return LogStats(messages=dict(self._counts), bytes=self._bytes, dropped=self._dropped,
                         queued=len(self._queue), rejected=self._rejected,
-                        flushes=self._flushes, failed=self._failed, error=self._error)
+                        flushes=self._flushes, failed=self._failed, error=self._error,
+                        parts=self._parts)
 
     def close(self, timeout: float | None = None) -> LogStats:
         """Write everything queued, finish the file (summary, index, footer) and join the
@@ -388,8 +505,11 @@ class McapLog:
     def _run_thread(self) -> None:
         assert self._file is not None
         try:
-            sink = _Sink(self._file, self._records, self.cfg.chunk_size_bytes,
-                         self.cfg.flush_period_s, self.cfg.compression)
+            cfg = self.cfg
+            sink = self._sink = _Sink(
+                self._file, self._records, cfg.chunk_size_bytes, cfg.flush_period_s,
+                cfg.compression, path=self._path, rotate_size=cfg.rotate_size_bytes,
+                rotate_period_s=cfg.rotate_period_s, min_free_bytes=cfg.min_free_bytes)
             while True:
                 stopping = self._stopping
                 while self._queue:
@@ -401,6 +521,7 @@ class McapLog:
                     # queue: the flush deadline must be kept inside the drain too
                     if sink.keep_time():
                         self._flushes, self._bytes = sink.flushes, sink.bytes
+                    self._parts = sink.part + 1
                     time.sleep(_YIELD_S)  # let the control thread have the GIL
                 if sink.keep_time():
                     self._flushes, self._bytes = sink.flushes, sink.bytes
@@ -413,9 +534,12 @@ class McapLog:
         except Exception as exc:  # OSError (ENOSPC, EIO) above all; anything else is as fatal
             self._fail(f"{type(exc).__name__}: {exc}")
         finally:
+            if self._sink is not None:
+                self._parts = self._sink.part + 1
             if self._owns_file:
                 try:
-                    self._file.close()
+                    # rotation closed the earlier parts; this is the last one
+                    (self._file if self._sink is None else self._sink.file).close()
                 except Exception as exc:
                     self._fail(f"{type(exc).__name__}: {exc}")
 
@@ -432,7 +556,10 @@ class McapLog:
         setup = orjson.dumps({"path": os.path.abspath(path), "records": self._records,
                               "chunk_size": self.cfg.chunk_size_bytes,
                               "flush_period_s": self.cfg.flush_period_s,
-                              "compression": self.cfg.compression})
+                              "compression": self.cfg.compression,
+                              "rotate_size_bytes": self.cfg.rotate_size_bytes,
+                              "rotate_period_s": self.cfg.rotate_period_s,
+                              "min_free_bytes": self.cfg.min_free_bytes})
         self._pipe = self._proc.stdin
         self._pipe.write(_FRAME.pack(len(setup)) + setup)
         self._pipe.flush()
@@ -448,6 +575,7 @@ class McapLog:
                 finished = True
             else:
                 self._bytes, self._flushes = rep["bytes"], rep["flushes"]
+                self._parts = rep.get("parts", self._parts)
                 finished = finished or rep["kind"] == "done"
         if not finished:
             self._fail(f"the log process ended ({self._proc.wait()}) without finishing the file")
