@@ -108,8 +108,14 @@ class TerrestrialConfig:
     yaw_lag_s: float = param(0.357, "s", 0.0, 2.0,
                              "lead of the heading setpoint on the reference turn rate, for "
                              "PX4's yaw lag (1/MC_YAW_P); 0 = off")
-    max_heading_rate_radps: float = param(1.5, "rad/s", 0.01, 10.0,
-                                          "limit of the heading setpoint's rate")
+    max_heading_rate_radps: float = param(0.5, "rad/s", 0.01, 10.0,
+                                          "limit of the heading setpoint's rate (the normal "
+                                          "force a heading needs on a slope follows it: PX4 "
+                                          "must pitch in time)")
+    heading_band_deg: float = param(30.0, "deg", 0.0, 90.0,
+                                    "on a slope, the heading setpoint stays within this of "
+                                    "uphill or downhill (a sideways heading hangs the weight "
+                                    "on the side friction); 90 = no limit")
 
     thrust_c2: float = param(-0.002, "1/rad^2", -1.0, 1.0, "eq. 18: ||F||/mg, gamma^2 term")
     thrust_c1: float = param(0.0179, "1/rad", -1.0, 1.0, "eq. 18: ||F||/mg, gamma term")
@@ -323,6 +329,15 @@ class TerrestrialController:
         # lead for PX4's yaw lag, then the rate limit -- on the output only, so that clipped
         # noise never accumulates in the law's state (it would random-walk)
         goal = _wrap(self.alpha_law + c.yaw_lag_s * w_ref)
+        # a heading and its opposite roll the same line (the wheels go either way): turn to
+        # whichever is nearer, never more than 90 deg; on a slope keep it in the band about
+        # uphill or downhill that the setpoint is in (never through a sideways heading)
+        if abs(_wrap(goal - self.alpha_sp)) > 0.5 * math.pi:
+            goal = _wrap(goal + math.pi)
+        if gamma > math.radians(5.0) and c.heading_band_deg < 90.0:
+            centre = 0.0 if abs(self.alpha_sp) <= 0.5 * math.pi else math.pi
+            half = math.radians(c.heading_band_deg)
+            goal = _wrap(centre + max(-half, min(half, _wrap(goal - centre))))
         lim = c.max_heading_rate_radps * dt
         self.alpha_sp = _wrap(self.alpha_sp + max(-lim, min(lim, _wrap(goal - self.alpha_sp))))
         self.q_prev = q

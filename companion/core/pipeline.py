@@ -140,6 +140,7 @@ class Pipeline:
             q_sp, thrust_n, info = self.terrestrial.update(
                 dt, est.p_w, est.v_w, est.q_wb, ref, surf.surface, arm_force_w, n0_b, mass)
             force_w, torque_b = info.force_w, info.arm_torque_ff_b
+            thrust_n = self._thrust_on_surface(thrust_n, est.q_wb, info)
             self._shortfall(t_ns, info.shortfall_n)
         else:
             q_sp, thrust_n, force_w = self.aerial.update(dt, est.p_w, est.v_w, ref, mass,
@@ -275,6 +276,23 @@ class Pipeline:
                 self._short_since = t_ns
         else:
             self._short_since = None
+
+    def _thrust_on_surface(self, thrust_n: float, q_wb, info) -> float:
+        """Eqs. 18-19 give the thrust for the pitch they ask for; PX4 takes ~0.15 s to pitch
+        there. Meanwhile the planned magnitude along the body z the vehicle has *now* would
+        give the wrong x_r force (a heading change on a wall raises F_n by tens of newtons and
+        the pitch by tens of degrees: the surplus drives the vehicle up the wall). The x_r
+        force is what moves it, and the surface takes any surplus along the normal, so the
+        thrust is set for the planned F_x along the present z_b, within the cap; the pressing
+        catches up with the pitch."""
+        z_b = qrotate(q_wb, (0.0, 0.0, 1.0))
+        x_r = tuple(info.force_w[i] - info.force_r[2] * self._surface_attached.n_w[i]
+                    for i in range(3))
+        f_x = info.force_r[0]
+        along = sum(z_b[i] * x_r[i] for i in range(3)) / f_x if abs(f_x) > 1e-6 else 0.0
+        if along <= 0.2:  # z_b nearly normal to the surface: x_r needs little thrust
+            return thrust_n
+        return min(max(0.0, f_x / along), self.terrestrial.u_max)
 
     def _specific_force_b(self, est):
         a = self.last_imu.accel_b if self.last_imu is not None else (0.0, 0.0, 0.0)
