@@ -402,8 +402,12 @@ class _Loop:
         rep.mismatches += 1
         old = None
         if logged is not None and (rep.first is None or not self.exact):
-            old = codec.decode(logged, _TYPE_OF[topic])
-        if old is not None and mine is not None and not self.exact:
+            try:
+                old = codec.decode(logged, _TYPE_OF[topic])
+            except (KeyError, ValueError, TypeError):  # written by other code: JSON diff only
+                old = orjson.loads(logged)
+        if old is not None and mine is not None and not self.exact and \
+                not isinstance(old, dict):
             _moved(rep, topic, old, mine)
         if rep.first is None:
             # the diff is of what the file holds (a field the log lacks shows as <absent>)
