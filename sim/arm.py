@@ -91,10 +91,10 @@ class SimArm:
         self.jitter_ns = prof.feedback_jitter_s * 1e9
         self._u = Uniforms(rng)
         self.seq = 0
-        # preallocated buffers for the 1 kHz wrench
-        self._q = np.zeros(N_JOINTS)
-        self._qd = np.zeros(N_JOINTS)
-        self._qdd = np.zeros(N_JOINTS)
+        # preallocated buffers for the wrench, written only when a servo moved
+        self._q = np.array([s.q for s in self.servos])
+        self._qd = np.array([s.qd for s in self.servos])
+        self._qdd = np.array([s.qdd for s in self.servos])
         self._R = np.eye(3)
         self.f_w: Vec3 = (0.0, 0.0, 0.0)
         self.torque_b: Vec3 = (0.0, 0.0, 0.0)
@@ -153,10 +153,10 @@ class SimArm:
             self._step_gripper(dt, half)
         q, qd, qdd = self._q, self._qd, self._qdd
         for i, s in enumerate(self.servos):
-            s.step(dt)
-            q[i] = s.q
-            qd[i] = s.qd
-            qdd[i] = s.qdd
+            if s.step(dt):  # a servo resting on its goal keeps its values
+                q[i] = s.q
+                qd[i] = s.qd
+                qdd[i] = s.qdd
         self.t_s += dt
         f_b, n_b = self.model.base_wrench_b(q, qd, qdd, omega_b, domega_b, a_app_b,
                                             f_tip_5, n_tip_5, at_body_origin=True)

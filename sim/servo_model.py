@@ -50,7 +50,11 @@ class ServoModel:
         """Goal position [rad], clamped to the joint limits as the servo's angle limits do."""
         self.goal = min(max(q_goal, self.q_min), self.q_max)
 
-    def step(self, dt: float) -> None:
+    def step(self, dt: float) -> bool:
+        """Advance by dt; False (and nothing done) when the servo rests on its goal, where a
+        step would change nothing: no travel, no rate, so the output stays in the play."""
+        if self.motor == self.goal and self.vm == 0.0 and self.qd == 0.0 and self.qdd == 0.0:
+            return False
         if dt != self._dt:  # the engine's step is fixed: exp() once
             self._dt = dt
             self._k = 1.0 - math.exp(-dt / self.tau_s)
@@ -84,3 +88,4 @@ class ServoModel:
         self.qdd = (qd - self.qd) / dt
         self.qd = qd
         self.q = y
+        return True

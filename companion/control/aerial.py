@@ -46,17 +46,21 @@ class AerialController:
         ev_now = [0.0, 0.0, 0.0]
         vlim = c.max_vel_mps
         ilim = c.vel_int_limit_mps2
+        # the config's fields and the reference's vectors read once, not per axis (250 Hz)
+        kpp, kip, kpv, kiv, kdv = c.kp_pos, c.ki_pos, c.kp_vel, c.ki_vel, c.kd_vel
+        rp, rv, ra = ref.p_w, ref.v_w, ref.a_w
+        int_p, int_v, prev = self.int_p, self.int_v, self.prev_ev
         for i in range(3):
-            ep = ref.p_w[i] - p_w[i]
-            self.int_p[i] += ep * dt
-            v_cmd = ref.v_w[i] + c.kp_pos[i] * ep + c.ki_pos[i] * self.int_p[i]
+            ep = rp[i] - p_w[i]
+            int_p[i] += ep * dt
+            v_cmd = rv[i] + kpp[i] * ep + kip[i] * int_p[i]
             v_cmd = max(-vlim, min(vlim, v_cmd))
             ev = v_cmd - v_w[i]
             ev_now[i] = ev
-            iv = self.int_v[i] + c.ki_vel[i] * ev * dt  # integrate the acceleration it adds
-            self.int_v[i] = max(-ilim, min(ilim, iv))
-            d = 0.0 if self.prev_ev is None else (ev - self.prev_ev[i]) / dt
-            a_cmd[i] = ref.a_w[i] + c.kp_vel[i] * ev + self.int_v[i] + c.kd_vel[i] * d
+            iv = int_v[i] + kiv[i] * ev * dt  # integrate the acceleration it adds
+            int_v[i] = max(-ilim, min(ilim, iv))
+            d = 0.0 if prev is None else (ev - prev[i]) / dt
+            a_cmd[i] = ra[i] + kpv[i] * ev + int_v[i] + kdv[i] * d
         self.prev_ev = ev_now
         self.a_cmd_w = (a_cmd[0], a_cmd[1], a_cmd[2])
         ah = math.hypot(a_cmd[0], a_cmd[1])

@@ -32,7 +32,6 @@ from companion.dynamics.frames import (
     qnorm,
     qnormalize,
     qrotate,
-    rotmat,
 )
 from companion.msgs import Header, ImuSample, MocapPose, StateEstimate
 
@@ -122,7 +121,16 @@ class ErrorStateKF(ExtendedKalmanFilter):
         px, py, pz, vx, vy, vz, qw, qx, qy, qz, bgx, bgy, bgz, bax, bay, baz = n
         wx, wy, wz = (gx - bgx) * dt, (gy - bgy) * dt, (gz - bgz) * dt  # rotation increment
         ax, ay, az = fx - bax, fy - bay, fz - baz
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotmat((qw, qx, qy, qz))
+        # R(q), as `rotmat` writes it (inlined: this runs for every IMU sample and replay)
+        r00 = 1 - 2 * (qy * qy + qz * qz)
+        r01 = 2 * (qx * qy - qw * qz)
+        r02 = 2 * (qx * qz + qw * qy)
+        r10 = 2 * (qx * qy + qw * qz)
+        r11 = 1 - 2 * (qx * qx + qz * qz)
+        r12 = 2 * (qy * qz - qw * qx)
+        r20 = 2 * (qx * qz - qw * qy)
+        r21 = 2 * (qy * qz + qw * qx)
+        r22 = 1 - 2 * (qx * qx + qy * qy)
         awx = r00 * ax + r01 * ay + r02 * az
         awy = r10 * ax + r11 * ay + r12 * az
         awz = r20 * ax + r21 * ay + r22 * az - self.g
@@ -368,8 +376,8 @@ class Ekf:
         return self.kf.P.copy()
 
     def pos_std_m(self) -> float:
-        d = self.kf.P.diagonal()
-        return math.sqrt(max(d[0], d[1], d[2]))
+        d0, d1, d2 = self.kf.P.diagonal()[:3].tolist()
+        return math.sqrt(max(d0, d1, d2))
 
     def estimate(self, t_ns: int, stamp: Header) -> StateEstimate | None:
         """The state at t_ns, extrapolated from the latest IMU sample (at most
@@ -378,30 +386,32 @@ class Ekf:
             return None
         dt_ns = min(max(t_ns - self._t_ns, 0), self._max_extrap_ns)
         dt = dt_ns * 1e-9
-        n = self.kf.nom
-        bg, ba = n[10:13], n[13:16]
+        px, py, pz, vx, vy, vz, qw, qx, qy, qz, bgx, bgy, bgz, bax, bay, baz = self.kf.nom
         g, f = self._gyro, self._accel
-        w = (g[0] - bg[0], g[1] - bg[1], g[2] - bg[2])
-        q = tuple(n[6:10])
-        aw = qrotate(q, (f[0] - ba[0], f[1] - ba[1], f[2] - ba[2]))
-        aw = (aw[0], aw[1], aw[2] - self.kf.g)
+        w = (g[0] - bgx, g[1] - bgy, g[2] - bgz)
+        q = (qw, qx, qy, qz)
+        awx, awy, awz = qrotate(q, (f[0] - bax, f[1] - bay, f[2] - baz))
+        awz -= self.kf.g
         h = 0.5 * dt * dt
-        p = tuple(n[i] + n[i + 3] * dt + aw[i] * h for i in range(3))
-        v = tuple(n[i + 3] + aw[i] * dt for i in range(3))
+        p = (px + vx * dt + awx * h, py + vy * dt + awy * h, pz + vz * dt + awz * h)
+        v = (vx + awx * dt, vy + awy * dt, vz + awz * dt)
         if dt > 0.0:
             q = qnormalize(qmul(q, qexp(w[0] * dt, w[1] * dt, w[2] * dt)))
         imu_fresh = t_ns - self._t_ns <= self._max_extrap_ns
         age = (t_ns - self._last_accept_ns) * 1e-9 if self._last_accept_ns is not None else math.inf
+        pos_std = self.pos_std_m()
         return StateEstimate(
             header=stamp, p_w=p, v_w=v, q_wb=qcanonical(q), omega_b=w,
-            bias_gyro_b=tuple(bg), bias_accel_b=tuple(ba), pos_std_m=self.pos_std_m(),
-            healthy=imu_fresh and self._healthy_at(t_ns), mocap_age_s=age)
+            bias_gyro_b=(bgx, bgy, bgz), bias_accel_b=(bax, bay, baz), pos_std_m=pos_std,
+            healthy=imu_fresh and self._healthy_at(t_ns, pos_std), mocap_age_s=age)
 
     # ------------------------------------------------------------------ internals
-    def _healthy_at(self, t_ns: int) -> bool:
-        return (self._initialised and self._last_accept_ns is not None
-                and t_ns - self._last_accept_ns <= self._timeout_ns
-                and self.pos_std_m() <= self.cfg.max_pos_std_m)
+    def _healthy_at(self, t_ns: int, pos_std: float | None = None) -> bool:
+        """`pos_std`: `pos_std_m()` when the caller already has it."""
+        if not (self._initialised and self._last_accept_ns is not None
+                and t_ns - self._last_accept_ns <= self._timeout_ns):
+            return False
+        return (self.pos_std_m() if pos_std is None else pos_std) <= self.cfg.max_pos_std_m
 
     def _valid(self, msg: MocapPose) -> bool:
         if not msg.valid or msg.body_id != self.cfg.mocap_body_id:
@@ -446,7 +456,7 @@ class Ekf:
         q = (n[6], n[7], n[8], n[9])
         r = qlog(qmul(qconj(q), q_m))  # antipodal-safe: the shortest rotation
         y = (p_m[0] - n[0], p_m[1] - n[1], p_m[2] - n[2], r[0], r[1], r[2])
-        d = kf.P.diagonal()
+        d = kf.P.diagonal().tolist()
         # PX4-style test ratio per axis: innov² / (gate² · innov_var); any > 1 rejects
         ratio = max(y[k] * y[k] / (self._gate2 * (d[i] + self._R_diag[k]))
                     for k, i in enumerate(_MEAS_IDX))
