@@ -36,14 +36,18 @@ class MheConfig:
     force_bound_n: float = param(200.0, "N", 1.0, 1e4, "box on each force component")
     friction_cone: bool = param(True, "", desc="constrain F to the friction cone about the "
                                 "current normal estimate (F.n >= 0: never pulls)")
-    mu_cone: float = param(0.6, "", 0.0, 5.0,
-                           "friction coefficient of the cone (pyramid circumscribing it)")
-    cone_stride: int = param(4, "", 1, 50,
+    mu_cone: float = param(0.6, "", 0.05, 5.0,
+                           "friction coefficient of the cone (a 3-sided pyramid circumscribes "
+                           "it: up to 2 mu at its edges)")
+    cone_stride: int = param(10, "", 1, 50,
                              "the cone on every this many nodes (and always the newest): F moves "
                              "little per step, and each node's rows cost solve time")
     cone_release_sigma: float = param(5.0, "", 1.0, 100.0,
                                       "drop the cone when the unconstrained estimate lies this "
                                       "many sigma outside it (a contact on another surface)")
+    cone_release_s: float = param(0.3, "s", 0.0, 10.0,
+                                  "... for this long (shorter: the filter's overshoot when a "
+                                  "contact ends)")
     normal_model: str = param("wheels", "", choices=("wheels", "force"),
                               desc="wheels: normal = the force with the axle (y_b) and rolling-"
                               "friction components removed; force: the force direction (paper)")

@@ -60,8 +60,12 @@ Vec3 = tuple[float, float, float]
 _FORMS: dict[tuple, MheForm] = {}
 
 
-def _form(cfg: MheConfig) -> MheForm:
-    """Built once per process and shape (a build is 0.1-1 s of casadi graph work)."""
+def _form(cfg: MheConfig, private: bool) -> MheForm:
+    """Shared per process and shape unless `private` (a casadi Function and its stats are not
+    for two threads at once)."""
+    if private:
+        return MheForm(cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad,
+                       cfg.thrust_std_frac, cfg.cone_stride)
     key = (cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad, cfg.thrust_std_frac,
            cfg.cone_stride, cfg.noise_bound_sigma, cfg.force_bound_n)  # bounds live in the form
     if key not in _FORMS:
@@ -109,8 +113,31 @@ class MheSolution:
     cone_active: bool
 
 
+def _into_cone(f: np.ndarray, frame: np.ndarray, mu: float) -> tuple[np.ndarray, float]:
+    """f moved onto the QP's pyramid if it lies outside by more than round-off: qrqp reports
+    success with ~1e-4 N violations at the degenerate apex of a lost contact. Returns the force
+    and how far it moved (N)."""
+    n, t1, t2 = frame[0:3], frame[3:6], frame[6:9]
+    p = f.copy()
+    for _ in range(6):  # a few half-space projections (an edge may need two)
+        worst, dw = 0.0, None
+        for c, s_ in _FACETS:
+            d = c * t1 + s_ * t2 - mu * n
+            v = float(d @ p)
+            if v > worst:
+                worst, dw = v, d
+        if dw is None or worst <= 1e-12 * (1.0 + float(np.linalg.norm(p))):
+            break
+        p = p - (worst / float(dw @ dw)) * dw
+    return p, float(np.linalg.norm(p - f))
+
+
+_FACETS = ((1.0, 0.0), (-0.5, 0.8660254037844386), (-0.5, -0.8660254037844386))
+
+
 class ContactMhe:
-    def __init__(self, cfg: MheConfig, mass_kg: float, g: float = 9.80665):
+    def __init__(self, cfg: MheConfig, mass_kg: float, g: float = 9.80665,
+                 private_form: bool = False):
         """`mass_kg`: the mass the thrust accelerates apart from what `arm_force_w` accounts for
         (the chassis mass when the arm's reaction force incl. its weight is pushed; all-up mass
         when it is not)."""
@@ -118,7 +145,7 @@ class ContactMhe:
         self.mass = float(mass_kg)
         self.g = float(g)
         self.n = cfg.horizon
-        self.form = _form(cfg)
+        self.form = _form(cfg, private_form)
         self.nlp = cfg.solver == "nlp"
         self.buf = NodeBuffer(self.n + 1)
         self.s_p = cfg.mocap_pos_std_m * M2MM
@@ -138,6 +165,8 @@ class ContactMhe:
                     lbx[o + NX + nu: o + NX + nu + NE] = -k
                     ubx[o + NX + nu: o + NX + nu + NE] = k
         self.lbx, self.ubx = lbx, ubx
+        self.retries = 0  # warm-started solves that failed and were repeated cold
+        self.projected = 0  # solves whose newest force was moved into the cone (round-off)
         self.form.set_bounds(lbx, ubx)
         self.reset()
 
@@ -149,6 +178,7 @@ class ContactMhe:
         self.last_ns: int | None = None
         self._warm = None  # (total nodes at the solve, z, lam_x, lam_g)
         self._cone: np.ndarray | None = None  # [n, t1, t2] of the constraint, or None
+        self._out_since: int | None = None  # the filter's force outside the cone since
         self._conv_since: int | None = None
         self._converged = False
         self._surf: np.ndarray | None = None  # averaged normal of the current contact
@@ -282,11 +312,21 @@ class ContactMhe:
                                 self.s_v, self.mass, self.cfg.accel_std_mps2)))
         pvec = np.concatenate((w[:, C_YP: C_HV + 1].ravel(), steps.ravel(), glob))
         z0, lx0, lg0 = self._warm_start(w, i0)
-        z, lx, lg, ok, status, iters = form.solve(
-            pvec, self.cfg.friction_cone and cone is not None, z0, lx0, lg0)
+        cone_on = self.cfg.friction_cone and cone is not None
+        z, lx, lg, ok, status, iters = form.solve(pvec, cone_on, z0, lx0, lg0)
+        if not ok and lx0 is not None:  # qrqp can stall from a stale active set: once cold
+            self.retries += 1
+            z, lx, lg, ok, status, it2 = form.solve(pvec, cone_on, z0, None, None)
+            iters += it2
         if ok and np.all(np.isfinite(z)):
             self._warm = (b.total, z, lx, lg)
-            return z[n * form.stride: n * form.stride + NX], True, "ok", iters, True
+            x = z[n * form.stride: n * form.stride + NX].copy()
+            if cone is not None and self.cfg.friction_cone:
+                x[6:9], moved = _into_cone(x[6:9], cone, self.cfg.mu_cone)
+                if moved > 1e-2:  # not round-off: do not trust this solve
+                    return b.xhat[i_end], False, "failed: cone violated", iters, True
+                self.projected += moved > 0.0
+            return x, True, "ok", iters, True
         self._warm = None
         return b.xhat[i_end], False, f"failed: {status}", iters, True
 
@@ -354,8 +394,8 @@ class ContactMhe:
             self._converged = True
         converged = self._converged and contact
         surf = self._average(nrm, std, contact and ok, stamp)
-        if ok and solved:
-            self._update_cone(nrm, conf, y_b, i)
+        if ok and solved:  # the cone follows the contact's averaged normal, not one solve's
+            self._update_cone(surf, conf, y_b, i)
         return MheSolution(
             stamp_ns=stamp, force_w=tuple(f.tolist()), normal_w=tuple(surf.tolist()),
             normal_inst_w=tuple(nrm.tolist()),
@@ -383,12 +423,14 @@ class ContactMhe:
 
     def _update_cone(self, nrm: np.ndarray, conf: float, y_b, i: int) -> None:
         """Follow a confident normal; hold it through a contact loss (so the force shrinks to the
-        apex instead of pulling); drop it when the unconstrained filter's force lies well outside
-        (a contact on another surface)."""
+        apex instead of pulling); drop it when the unconstrained filter's force has lain well
+        outside for cfg.cone_release_s (a contact on another surface; a shorter excursion is
+        the filter's overshoot at a contact loss)."""
         if not self.cfg.friction_cone:
             return
         if conf >= 0.5:
             self._cone = cone_frame(nrm, y_b)
+            self._out_since = None
             return
         if self._cone is None:
             return
@@ -396,12 +438,16 @@ class ContactMhe:
         cov = self.buf.phat[i][6:9, 6:9]
         n, t1, t2 = self._cone[0:3], self._cone[3:6], self._cone[6:9]
         mu, k = self.cfg.mu_cone, self.cfg.cone_release_sigma
-        fn = float(n @ f)
-        out = fn < -k * math.sqrt(float(n @ cov @ n))
-        for t in (t1, t2):
-            d = t - mu * n  # facet |F.t| <= mu F.n, both signs
-            for dd in (d, -t - mu * n):
-                out |= float(dd @ f) > k * math.sqrt(float(dd @ cov @ dd))
-        if out:
-            self._cone = None
+        out = False
+        for c, s_ in _FACETS:
+            d = c * t1 + s_ * t2 - mu * n  # facet: d.F <= 0
+            out |= float(d @ f) > k * math.sqrt(float(d @ cov @ d))
+        stamp = self.t0_ns + round(self.buf.rows[i][C_T] * 1e9)
+        if not out:
+            self._out_since = None
+            return
+        if self._out_since is None:
+            self._out_since = stamp
+        if (stamp - self._out_since) * 1e-9 >= self.cfg.cone_release_s:
+            self._cone, self._out_since = None, None
             self._converged, self._conv_since, self._surf = False, None, None

@@ -6,9 +6,10 @@ cone enter as parameters, so each form is built once per horizon and warm-starte
 
 Cost (eq. 23, whitened): sum_k ||(y_k - p_k)/s_p||^2 (+ velocity rows where a velocity was pushed)
 + sum_k ||e_k||^2 + ||x_0 - xbar||^2_{Pbar^-1} (+ the nlp form's input residuals).
-Constraints (eq. 21's X and W): dynamics as equalities; on every node's F a pyramid circumscribing
-the friction cone about the normal estimate n: F.n >= 0 (never pulls) and |F.t_i| <= mu F.n; a box
-on F; bounded whitened process noise |e| <= k. The measurement noise set V is left unbounded so
+Constraints (eq. 21's X and W): dynamics as equalities; on F (every `cone_stride`-th node and the
+newest) a three-sided pyramid circumscribing the friction cone about the normal estimate n:
+F.t_i <= mu F.n for three tangents 120 deg apart, which implies F.n >= 0 (never pulls); a box on
+F; bounded whitened process noise |e| <= k. The measurement noise set V is left unbounded so
 that every QP is feasible whatever the data (an outlier costs, it cannot make the problem empty).
 """
 
@@ -24,7 +25,7 @@ NODE_P = 7  # per node: y_p (3, mm), y_v (3, mm/s), has_v
 STEP_P_QP = 13  # per step: dt, b (3, mm/s^2), L_a (9)
 STEP_P_NLP = 14  # per step: dt, b_known (3), U1 measured, R_wb measured (9)
 GLOBAL_P = 9 + 81 + 9 + 1 + 1 + 1 + 1 + 1 + 1  # xbar, W, [n t1 t2], mu, rw, s_p, s_v, mass, s_a
-N_CONE = 5
+N_CONE = 3
 
 
 def _tilted_axis(r: ca.SX, a: ca.SX, b: ca.SX) -> ca.SX:
@@ -70,8 +71,11 @@ class MheForm:
             f = x[6:9]
             fn = ca.dot(nvec, f)
             if (n - k) % cone_stride == 0:  # counted from the newest node, which always has it
-                g_cone += [fn, mu * fn - ca.dot(t1, f), mu * fn + ca.dot(t1, f),
-                           mu * fn - ca.dot(t2, f), mu * fn + ca.dot(t2, f)]
+                # three facets mu F.n >= F.t_i, t_i at 120 deg: their sum gives F.n >= 0. Three
+                # and not four: at the apex (a lost contact) four active rows on three unknowns
+                # are degenerate and qrqp fails to find a direction
+                for c, s_ in ((1.0, 0.0), (-0.5, 0.8660254037844386), (-0.5, -0.8660254037844386)):
+                    g_cone.append(mu * fn - ca.dot(c * t1 + s_ * t2, f))
             if k == n:
                 break
             base = k * self.stride + NX

@@ -46,7 +46,8 @@ class MheWorker:
     def __init__(self, cfg: MheConfig, mass_kg: float, g: float = 9.80665,
                  on_result: Callable[[MheResult], None] | None = None):
         self.cfg = cfg
-        self.mhe = ContactMhe(cfg, mass_kg, g)  # the form is built here, not on the tick
+        # the form is built here, not on the tick; private: this thread alone calls it
+        self.mhe = ContactMhe(cfg, mass_kg, g, private_form=True)
         self.on_result = on_result
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
