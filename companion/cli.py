@@ -12,6 +12,8 @@
     companion check-config FILE        validate a companion config file (field, value, reason)
     companion params                   every parameter with its unit, bounds and meaning
     companion scenarios                the scenarios the simulator knows
+    companion paper-table [--seeds N] [--json]
+                                       the paper's experiments, our numbers beside the paper's
 """
 
 from __future__ import annotations
@@ -73,6 +75,12 @@ def main(argv: list[str] | None = None) -> int:
 
     c = sub.add_parser("check-config", help="validate a companion config file")
     c.add_argument("file", type=Path)
+    pt = sub.add_parser("paper-table", help="the paper's experiments in the simulator, our "
+                        "numbers beside the paper's")
+    pt.add_argument("--seeds", type=int, default=10)
+    pt.add_argument("--scenario", action="append", dest="scenarios", default=None,
+                    help="only these (repeatable); default: every paper scenario there is")
+    pt.add_argument("--json", action="store_true")
     sub.add_parser("params", help="list every parameter")
     sub.add_parser("scenarios", help="list the simulator scenarios")
 
@@ -105,8 +113,20 @@ def _sim(args) -> int:
         print(f"  EKF RMSE       pos {m['ekf_pos_rmse_m'] * 1000:6.3f} mm   "
               f"vel {m['ekf_vel_rmse_mps'] * 100:6.3f} cm/s   att {m['ekf_att_rmse_deg']:.3f} deg")
         print(f"  occlusion      {m['occlusions']} x, drift {m['occlusion_drift_m'] * 1000:.2f} mm")
+        if "tip_error_avg_m" in m:
+            print(f"  tip error      avg {m['tip_error_avg_m'] * 100:6.2f} cm   "
+                  f"max {m['tip_error_max_m'] * 100:6.2f} cm   pen touching "
+                  f"{m['pen_contact_frac'] * 100:.0f} %   mode switches {m['mode_switches']}")
         print(f"  tick compute   p50 {m['tick_p50_us']:.0f} us   p99 {m['tick_p99_us']:.0f} us")
         print(f"  log {m['log']}   plot {m.get('plot')}")
+    return 0
+
+
+def _paper_table(args) -> int:
+    from sim.paper_table import format_table, paper_table
+
+    table = paper_table(args.seeds, args.scenarios)
+    print(json.dumps(_finite(table), sort_keys=True) if args.json else format_table(table))
     return 0
 
 
@@ -237,7 +257,8 @@ def _finite(obj):
 
 
 _COMMANDS = {"sim": _sim, "run": _run, "replay": _replay, "log": _log, "preflight": _preflight,
-             "check-config": _check_config, "params": _params, "scenarios": _scenarios}
+             "check-config": _check_config, "params": _params, "scenarios": _scenarios,
+             "paper-table": _paper_table}
 
 if __name__ == "__main__":
     sys.exit(main())

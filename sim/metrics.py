@@ -64,6 +64,8 @@ def compute(r: RunResult) -> dict:
     modes = np.asarray(r.trace.mode)
     scored = (t >= r.scenario.header.metrics_from_s) & (modes == "aerial")
     err = np.linalg.norm(a["p_true"] - a["p_ref"], axis=1)[scored]
+    rolling = (t >= r.scenario.header.metrics_from_s) & (modes == "terrestrial")
+    err_r = np.linalg.norm(a["p_true"] - a["p_ref"], axis=1)[rolling]
     have = scored & np.isfinite(a["p_est"][:, 0])
     pe = np.linalg.norm(a["p_true"] - a["p_est"], axis=1)
     ve = np.linalg.norm(a["v_true"] - a["v_est"], axis=1)
@@ -86,6 +88,10 @@ def compute(r: RunResult) -> dict:
         "track_error_avg_m": float(err.mean()) if len(err) else math.nan,
         "track_error_max_m": float(err.max()) if len(err) else math.nan,
         "track_error_rms_m": rms(err),
+        # the vehicle's own tracking while rolling on a surface (terrestrial mode)
+        "surface_track_error_avg_m": float(err_r.mean()) if len(err_r) else math.nan,
+        "surface_track_error_max_m": float(err_r.max()) if len(err_r) else math.nan,
+        "failsafe_hold": bool(np.any(modes == "failsafe_hold")),
         "ekf_pos_rmse_m": rms(pe[have]),
         "ekf_vel_rmse_mps": rms(ve[have]),
         "ekf_att_rmse_deg": math.degrees(rms(qe)),

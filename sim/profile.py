@@ -166,7 +166,9 @@ class ContactProfile:
         "rolling constraint, stiff: the wheel's spin is integrated implicitly)")
     max_depth_m: float = param(0.05, "m", 0.001, 1.0,
                                "a point deeper than this below a plane is behind it: no contact")
-    tip_stiffness_n_per_m: float = param(1.0e4, "N/m", 1e2, 1e7, "tool tip (pen) normal stiffness")
+    tip_stiffness_n_per_m: float = param(1.0e3, "N/m", 1e2, 1e7,
+                                         "tool tip (pen) normal stiffness: a spring-loaded pen "
+                                         "holder, 1 N/mm; ESTIMATE")
     tip_damping_ns_per_m: float = param(100.0, "N s/m", 0.0, 1e5, "tool tip normal damping")
     tip_friction: float = param(0.3, "", 0.0, 5.0,
                                 "tool tip Coulomb friction; ESTIMATE (felt pen on a whiteboard)")

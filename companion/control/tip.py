@@ -29,9 +29,11 @@ from companion.dynamics.frames import Quat, Vec3, qexp, qmul, qrotate_inv
 
 @config
 class TipConfig:
-    press_m: float = param(0.0003, "m", 0.0, 0.01,
-                           "how far the pen is aimed into the surface (sets its force)")
-    pen_force_n: float = param(2.0, "N", 0.0, 30.0,
+    press_m: float = param(0.003, "m", 0.0, 0.02,
+                           "how far the pen is aimed into the surface: with a "
+                           "spring-loaded holder of ~1 N/mm this sets its force, and covers "
+                           "the arm's mount and calibration errors of a few mm")
+    pen_force_n: float = param(3.0, "N", 0.0, 30.0,
                                "expected push of the surface on the pen, along the normal "
                                "(fed forward to the vehicle's controllers)")
     lead_s: float = param(0.025, "s", 0.0, 0.2,
@@ -41,7 +43,7 @@ class TipConfig:
     aerial_standoff_m: float = param(0.03, "m", 0.0, 0.3,
                                      "drawing in flight: the wheel rims stay this far off the "
                                      "surface")
-    max_heading_deg: float = param(35.0, "deg", 0.0, 90.0,
+    max_heading_deg: float = param(30.0, "deg", 0.0, 90.0,
                                    "drawing on a surface: the vehicle's path keeps its heading "
                                    "within this of the uphill direction (on a wall, a sideways "
                                    "heading would hang the weight on the wheels' side friction)")

@@ -70,6 +70,7 @@ class Pipeline:
         self._short_since: int | None = None  # the terrestrial x_r force has fallen short since
         self._thrust_n = 0.0  # last tick's commanded thrust and arm force, for the force balance
         self._arm_force_w: tuple[float, float, float] = _ZERO
+        self._pressing_n = 0.0  # the normal force the terrestrial controller presses with
         self.tick = 0
         self.last_t_ns: int | None = None
         self.last_imu: ImuSample | None = None
@@ -105,7 +106,7 @@ class Pipeline:
         if est is not None and surf is not None:
             touch = self.contact.update(t_ns, dt, est.p_w, est.q_wb, surf.n_w, surf.point_w,
                                         self._specific_force_b(est), self.cfg.vehicle.mass_kg,
-                                        self._thrust_n, self._arm_force_w)
+                                        self._thrust_n, self._arm_force_w, self._pressing_n)
         self._note(events, self.modes.update(
             t_ns, healthy, self.last_fcu, in_contact=touch is not None and touch.in_contact,
             thrust_exhausted=self._exhausted(t_ns), settle_s=self.cfg.contact.settle_s))
@@ -140,12 +141,13 @@ class Pipeline:
             q_sp, thrust_n, info = self.terrestrial.update(
                 dt, est.p_w, est.v_w, est.q_wb, ref, surf.surface, arm_force_w, n0_b, mass)
             force_w, torque_b = info.force_w, info.arm_torque_ff_b
+            self._pressing_n = info.normal_force_n
             thrust_n = self._thrust_on_surface(thrust_n, est.q_wb, info)
             self._shortfall(t_ns, info.shortfall_n)
         else:
             q_sp, thrust_n, force_w = self.aerial.update(dt, est.p_w, est.v_w, ref, mass,
                                                          arm_force_w)
-            torque_b = n0_b
+            torque_b, self._pressing_n = n0_b, 0.0
         if self.cfg.aerial.compensate_arm and self.cfg.aerial.compensate_arm_torque:
             q_sp = qmul(q_sp, qexp(*self.torque_ff.update(dt, torque_b)))
         u = self.thrust.to_normalized(thrust_n)

@@ -46,6 +46,10 @@ class ContactConfig:
     force_off_n: float = param(-0.5, "N", -20.0, 20.0,
                                "normal push under which contact is lost (the surface never "
                                "pulls: a negative reading is the model's error)")
+    lost_push_frac: float = param(0.3, "", 0.0, 1.0,
+                                  "on the surface, contact is also lost when the push falls "
+                                  "under this fraction of the normal force the controller "
+                                  "presses with (off the edge of a wall nothing pushes back)")
     confirm_s: float = param(0.1, "s", 0.0, 2.0, "both witnesses agree this long: contact")
     lost_s: float = param(0.15, "s", 0.0, 2.0, "either witness fails this long: contact lost")
     force_filter_s: float = param(0.05, "s", 0.0, 1.0, "low-pass of the force balance")
@@ -93,7 +97,8 @@ class ContactMonitor:
 
     def update(self, t_ns: int, dt: float, p_w: Vec3, q_wb: Quat, n_w: Vec3, point_w: Vec3,
                specific_force_b: Vec3, mass_kg: float, thrust_n: float,
-               arm_force_w: Vec3) -> ContactState:
+               arm_force_w: Vec3, pressing_n: float = 0.0) -> ContactState:
+        """`pressing_n`: the normal force the controller presses with (0 off the surface)."""
         c = self.cfg
         s_w = qrotate(q_wb, specific_force_b)
         z_w = qrotate(q_wb, (0.0, 0.0, 1.0))
@@ -106,7 +111,8 @@ class ContactMonitor:
         self.push_n = sum(self._f[i] * n_w[i] for i in range(3))
         self.gap_m = rim_gap_m(p_w, q_wb, n_w, point_w, self.radius_m, self.half_track_m)
         if self.in_contact:
-            agree = self.gap_m <= c.gap_off_m and self.push_n >= c.force_off_n
+            agree = self.gap_m <= c.gap_off_m and self.push_n >= max(
+                c.force_off_n, c.lost_push_frac * pressing_n)
             hold = c.lost_s
         else:
             agree = not (self.gap_m <= c.gap_on_m and self.push_n >= c.force_on_n)

@@ -1,0 +1,42 @@
+"""Closed loop on the whiteboard: the aerial drawing, the terrestrial attach-roll-detach
+sequence, and the failsafe when the wall ends under the wheels (lockstep, realism profile)."""
+
+from __future__ import annotations
+
+import pytest
+
+from sim.engine import LockstepSim
+from sim.metrics import compute
+from sim.scenario import load_scenario
+
+pytestmark = pytest.mark.slow
+
+
+def _run(name: str, seed: int = 0):
+    r = LockstepSim(load_scenario(name), seed).run()
+    return r, compute(r)
+
+
+def test_circle_aerial_90_draws_within_the_bounds_of_the_issue():
+    _, m = _run("circle-aerial-90", 1)
+    assert m["drawing_s"] > 9.0  # the whole circle was drawn
+    assert m["tip_error_avg_m"] < 0.007 and m["tip_error_max_m"] < 0.010
+    assert m["pen_contact_frac"] > 0.8
+
+
+def test_wall_roll_attaches_rolls_and_detaches_cleanly():
+    r, m = _run("wall-roll-90", 1)
+    seq = [e.mode for e in r.events]
+    assert seq == ["ready", "aerial", "approach", "contact", "terrestrial", "detach", "aerial"]
+    assert m["surface_track_error_max_m"] < 0.02
+    assert not m["failsafe_hold"]
+
+
+def test_wall_ending_under_the_wheels_ends_in_a_defined_safe_state():
+    r, m = _run("failsafe-wall-ends", 1)
+    lost = [e for e in r.events if e.mode == "failsafe_hold"]
+    assert lost and "contact lost" in lost[0].reason
+    assert r.trace.mode[-1] == "failsafe_hold"
+    # holding clear of the board, upright, near where it left it
+    p = r.trace.p_true[-1]
+    assert p[0] < 0.83 - 0.03 and p[2] > 0.5
