@@ -200,6 +200,7 @@ class _Sink:
                                                            sid)
             self.seq.setdefault(spec.topic, 0)
         self.part_t0 = None
+        self.file.flush()  # the head on disk now: a file cut at once still says what it is
 
     def _rotate(self) -> None:
         self.writer.finish()

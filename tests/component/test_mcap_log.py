@@ -28,7 +28,7 @@ from mcap.stream_reader import StreamReader
 from companion import msgs
 from companion.config.params import LogConfig
 from companion.logging import codec, reader, schemas
-from companion.logging.writer import McapLog
+from companion.logging.writer import McapLog, rotated_paths
 
 REPO = Path(__file__).resolve().parents[2]
 META = {"seed": 7, "git_revision": "0123abc", "scenario": "nominal-hover",
@@ -310,8 +310,9 @@ CHILD = r"""
 import sys, time
 from companion import msgs
 from companion.config.params import LogConfig
-from companion.logging.writer import McapLog
-log = McapLog(sys.argv[1], {"seed": 1}, LogConfig(flush_period_s=1.0, chunk_size_bytes=4 << 20),
+from companion.logging.writer import McapLog, rotated_paths
+log = McapLog(sys.argv[1], {"seed": 1}, LogConfig(flush_period_s=1.0, chunk_size_bytes=4 << 20,
+                                                  rotate_period_s=float(sys.argv[3])),
               backend=sys.argv[2])
 t0 = time.monotonic_ns()
 print(t0, flush=True)
@@ -327,12 +328,13 @@ while True:
 """
 
 
-@pytest.mark.parametrize("backend", ["thread", "process"])
-def test_kill_9_loses_at_most_one_flush_period(tmp_path, backend):
+@pytest.mark.parametrize(("backend", "rotate_s"), [("thread", 0.0), ("process", 0.0),
+                                                   ("thread", 0.7)])
+def test_kill_9_loses_at_most_one_flush_period(tmp_path, backend, rotate_s):
     path = tmp_path / "killed.mcap"
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     # chunks of 4 MiB never fill here: only the periodic flush bounds what a kill loses
-    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path), backend],
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path), backend, str(rotate_s)],
                             stdout=subprocess.PIPE,
                             env=env, text=True)
     try:
@@ -345,28 +347,38 @@ def test_kill_9_loses_at_most_one_flush_period(tmp_path, backend):
         proc.wait(10)
         proc.stdout.close()
     assert proc.returncode == -signal.SIGKILL
+    parts = rotated_paths(path)
+    if rotate_s:
+        assert len(parts) >= 3  # 2.2 s of log in parts of 0.7 s: all but the last finished
+        assert all(reader.is_complete(p) for p in parts[:-1])
+    last = parts[-1]
     if backend == "thread":
-        with open(path, "rb") as f, pytest.raises(Exception):  # noqa: B017 (no footer)
+        with open(last, "rb") as f, pytest.raises(Exception):  # noqa: B017 (no footer)
             make_reader(f).get_summary()
     else:
         # the log process outlives its parent: it sees the pipe close and finishes the file
         deadline = time.monotonic() + 10
-        while not reader.is_complete(path) and time.monotonic() < deadline:
+        while not reader.is_complete(last) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert reader.is_complete(path)
-    got = list(reader.read_log(path))
+        assert reader.is_complete(last)
+    got = [x for p in parts for x in reader.read_log(p)]
     assert got, "nothing recovered"
     last_logged = t_kill - t0  # upper bound of the log time of the last write()
     lost_s = (last_logged - got[-1][1]) / 1e9
-    print(f"kill -9 ({backend}): lost {lost_s:.3f} s of {last_logged / 1e9:.2f} s")
+    print(f"kill -9 ({backend}, rotate {rotate_s} s): lost {lost_s:.3f} s of "
+          f"{last_logged / 1e9:.2f} s")
     assert lost_s <= 1.0, f"lost {lost_s:.3f} s"
     assert got[-1][1] >= 1.5e9  # the run really logged for more than one flush period
     ticks = [m.tick for t, _, m in got if t == "/tick"]
-    assert ticks == list(range(len(ticks)))  # a gapless prefix
+    assert ticks == list(range(len(ticks)))  # a gapless prefix, across the parts too
+    # what an operator does after the crash: the command line tool
     fixed = tmp_path / "fixed.mcap"
-    assert reader.recover(path, fixed).messages == len(got)
+    r = subprocess.run([sys.executable, "-m", "companion.cli", "log", "recover", str(last),
+                        str(fixed)], capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 0, r.stderr
+    n_last = sum(1 for _ in reader.read_log(last))
     with open(fixed, "rb") as f:
-        assert sum(1 for _ in make_reader(f).iter_messages()) == len(got)
+        assert sum(1 for _ in make_reader(f).iter_messages()) == n_last
     assert reader.read_metadata(fixed)["run"] == {"seed": "1"}
 
 
