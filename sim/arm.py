@@ -98,6 +98,8 @@ class SimArm:
         self._R = np.eye(3)
         self.f_w: Vec3 = (0.0, 0.0, 0.0)
         self.torque_b: Vec3 = (0.0, 0.0, 0.0)
+        self._rigid_key: tuple | None = None  # (q, payload) of the cached composite inertia
+        self._rigid: tuple = ()
 
     # ------------------------------------------------------------------------------ commands
     def set_goals(self, q_goal: tuple[float, ...], t_s: float) -> None:
@@ -152,22 +154,64 @@ class SimArm:
         if self.has_gripper:
             self._step_gripper(dt, half)
         q, qd, qdd = self._q, self._qd, self._qdd
+        still = True  # every joint without rate and acceleration over this step
         for i, s in enumerate(self.servos):
             if s.step(dt):  # a servo resting on its goal keeps its values
                 q[i] = s.q
                 qd[i] = s.qd
                 qdd[i] = s.qdd
+            if s.qd != 0.0 or s.qdd != 0.0:
+                still = False
         self.t_s += dt
-        f_b, n_b = self.model.base_wrench_b(q, qd, qdd, omega_b, domega_b, a_app_b,
-                                            f_tip_5, n_tip_5, at_body_origin=True)
-        fx, fy, fz = f_b.tolist()
-        nx, ny, nz = n_b.tolist()
+        if still and f_tip_5 is None and n_tip_5 is None:
+            fx, fy, fz, nx, ny, nz = self._rigid_wrench_b(omega_b, domega_b, a_app_b)
+        else:
+            f_b, n_b = self.model.base_wrench_b(q, qd, qdd, omega_b, domega_b, a_app_b,
+                                                f_tip_5, n_tip_5, at_body_origin=True)
+            fx, fy, fz = f_b.tolist()
+            nx, ny, nz = n_b.tolist()
         cx, cy, cz = self.com_b
         self.f_w = qrotate(q_wb, (fx, fy, fz))
         # about the CoM: n_c = n_o - c x f
         self.torque_b = (nx - (cy * fz - cz * fy), ny - (cz * fx - cx * fz),
                          nz - (cx * fy - cy * fx))
         return self.f_w, self.torque_b
+
+    def _rigid_wrench_b(self, omega_b, domega_b, a_app_b) -> tuple[float, ...]:
+        """`ArmModel.base_wrench_b(..., at_body_origin=True)` for joints at rest (qd = qdd = 0)
+        and no tip wrench: the arm then moves as one rigid body with the vehicle, and RNEA
+        reduces to Newton-Euler of its composite inertia (what the arm must be given, negated:
+        the arm's force and torque on the vehicle about the body origin, body axes). The same
+        physics for a fifth of pinocchio's call cost (through its bindings): the arm rests
+        through most of a hover. Returns (fx, fy, fz, nx, ny, nz)."""
+        m, (cx, cy, cz), I = self._rigid_inertia()
+        wx, wy, wz = omega_b
+        ax, ay, az = domega_b
+        # acceleration of the CoM: a + alpha x c + w x (w x c)
+        ux, uy, uz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx  # w x c
+        fx = m * (a_app_b[0] + (ay * cz - az * cy) + (wy * uz - wz * uy))
+        fy = m * (a_app_b[1] + (az * cx - ax * cz) + (wz * ux - wx * uz))
+        fz = m * (a_app_b[2] + (ax * cy - ay * cx) + (wx * uy - wy * ux))
+        # about the body origin: I_o alpha + w x (I_o w) + c x (m a), so with the force above
+        # N_o = I_c alpha + w x (I_c w) + c x F, I_c about the CoM
+        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = I
+        hx = i00 * wx + i01 * wy + i02 * wz
+        hy = i10 * wx + i11 * wy + i12 * wz
+        hz = i20 * wx + i21 * wy + i22 * wz
+        nx = i00 * ax + i01 * ay + i02 * az + (wy * hz - wz * hy) + (cy * fz - cz * fy)
+        ny = i10 * ax + i11 * ay + i12 * az + (wz * hx - wx * hz) + (cz * fx - cx * fz)
+        nz = i20 * ax + i21 * ay + i22 * az + (wx * hy - wy * hx) + (cx * fy - cy * fx)
+        return -fx, -fy, -fz, -nx, -ny, -nz
+
+    def _rigid_inertia(self) -> tuple[float, Vec3, tuple[Vec3, Vec3, Vec3]]:
+        """(mass, CoM, inertia about the CoM) of the arm as it stands, body axes; recomputed
+        when a joint angle or the payload has changed since the last call."""
+        key = (tuple(s.q for s in self.servos), self.model.payload_kg)
+        if key != self._rigid_key:
+            m, c, inertia = self.model.com_and_inertia(np.array(key[0]))
+            self._rigid = (m, tuple(c.tolist()), tuple(map(tuple, inertia.tolist())))
+            self._rigid_key = key
+        return self._rigid
 
     def _step_gripper(self, dt: float, half: float) -> None:
         cmds = self._grip_cmds

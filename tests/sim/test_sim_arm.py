@@ -304,3 +304,38 @@ def test_optional_acceleration_limit_trims_the_onset_only():
     # the profile's default has no limit: a saturating step jumps to full speed in one step
     _, qd0 = _run(_servo(backlash=0.0), 1.0, 0.01)
     assert qd0[0] == pytest.approx(PROF.servo_speed_max_radps)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_wrench_of_the_resting_arm_is_pinocchios_rnea(seed):
+    """With every joint still, the arm's wrench comes from its composite inertia (Newton-Euler of
+    one rigid body): the same as RNEA with qd = qdd = 0, under rotation, angular acceleration
+    and any apparent acceleration, with and without a payload."""
+    rng = np.random.default_rng(seed)
+    arm = _arm(seed=seed)
+    for payload in (0.0, 0.03):
+        arm.attach_payload(payload)
+        q = rng.uniform(-1.0, 1.0, 4)
+        for s, qi in zip(arm.servos, q, strict=True):
+            s.q = float(qi)
+        zeros = np.zeros(4)
+        for _ in range(5):
+            w, dw = rng.normal(size=3) * 2.0, rng.normal(size=3) * 20.0
+            a = rng.normal(size=3) * 3.0 + (0.0, 0.0, G)
+            f, n = arm.model.base_wrench_b(np.array([s.q for s in arm.servos]), zeros, zeros,
+                                           w, dw, a, at_body_origin=True)
+            got = arm._rigid_wrench_b(tuple(w), tuple(dw), tuple(a))
+            assert got == pytest.approx(np.concatenate([f, n]), rel=1e-9, abs=1e-12)
+
+
+def test_resting_arm_takes_the_rigid_wrench_and_a_moving_one_rnea():
+    arm = _arm(seed=4)
+    _settle(arm, (0.3, -0.2, 0.4, 0.1))
+    calls = []
+    rnea = arm.model.base_wrench_b
+    arm.model.base_wrench_b = lambda *a, **k: calls.append(1) or rnea(*a, **k)
+    arm.step_q(DT, (1.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, G))
+    assert not calls
+    arm.set_goals((0.5, -0.2, 0.4, 0.1), arm.t_s)
+    arm.step_q(DT, (1.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, G))
+    assert calls
