@@ -10,6 +10,12 @@ file) at least every `cfg.flush_period_s` of wall time, so a kill -9 loses at mo
 truncated file is read by `reader.read_log` and repaired by `reader.recover`. No fsync: a power
 cut can lose what the OS still caches.
 
+Rotation (`cfg.rotate_size_bytes`, `cfg.rotate_period_s` of log time): the file is finished and
+the log goes on in NAME.0001.mcap, NAME.0002.mcap, ..., each a complete log with the metadata;
+`rotated_paths` lists them and replay takes them as one run. The free-space guard
+(`cfg.min_free_bytes`, checked at every flush) finishes the file while there is still room for
+its summary and stops the log, so a disk filling up leaves a valid file.
+
 Failure: any exception while writing the file (typically `OSError` ENOSPC) stops the log for good:
 `failed` turns true, `error` holds the reason, it is reported once through the standard `logging`
 module and the optional `on_error` callback, and `write()` keeps returning (counting the message
