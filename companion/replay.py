@@ -25,6 +25,7 @@ inputs and the record, cutting out the logged outputs), `step` (`Pipeline.step`)
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import json
 import math
@@ -44,7 +45,7 @@ from companion.config.schema import apply_override, load
 from companion.core.pipeline import Pipeline
 from companion.dynamics.frames import qangle
 from companion.logging import codec
-from companion.logging.reader import iter_raw, read_metadata
+from companion.logging.reader import is_complete, iter_raw, read_metadata
 from companion.msgs import TOPIC, Outputs, TickRecord
 
 INPUT_TOPICS = {t for cls, t in TOPIC.items() if t.startswith("/in/")}
@@ -87,6 +88,7 @@ class ReplayReport:
     first: Difference | None = None
     missing_inputs: int = 0
     unmatched_outputs: int = 0  # logged outputs at a time no tick record has (not the tail's)
+    tail_cut: bool = False  # the log ends without its footer (a crash); see _Loop.finish
     wall_s: float = 0.0
     log_span_s: float = 0.0
     # counterfactual: how far the replayed outputs moved from the logged ones
@@ -257,7 +259,9 @@ def replay(path: str | Path | Sequence[str | Path], overrides: Sequence[str] = (
                     lambda f=f, base=done_bytes: progress(base + f.tell(), total_bytes,
                                                           state.log_s())))
             done_bytes += os.path.getsize(p)
-        state.finish()
+        if progress is not None:
+            progress(total_bytes, total_bytes, state.log_s())
+        state.finish(cut=not is_complete(files[-1]))
         rep.wall_s = time.perf_counter() - wall0
         rep.log_span_s = state.log_s()
     finally:
@@ -339,10 +343,12 @@ class _Loop:
         if progress is not None:
             progress()
 
-    def finish(self) -> None:
+    def finish(self, cut: bool = False) -> None:
+        """Compare the last tick. `cut`: the file ends without its footer (a crash): the last
+        tick's outputs may be partly lost with the tail, so only those the log holds count."""
         a = time.perf_counter_ns()
         if self.cur is not None:
-            self._close(final=True)
+            self._close(final=True, cut=cut)
             self.cur = None
         # outputs logged after the last record: a live log cut between a tick's outputs and its
         # record (they are written before it). Not a difference: the log just ends there.
@@ -351,11 +357,18 @@ class _Loop:
             self.rep.compare_ns[-1] += time.perf_counter_ns() - a
 
     # ------------------------------------------------------------------ comparison
-    def _close(self, final: bool = False) -> None:
+    def _close(self, final: bool = False, cut: bool = False) -> None:
         rec, rec_bytes, out = self.cur
         rep = self.rep
         t = rec.header.stamp_ns
         logged = self.logged.pop(t, [])
+        if cut:
+            self.rep.tail_cut = True
+            have = {topic for topic, _ in logged}
+            out = dataclasses.replace(
+                out, **{name: None for name, topic in _OUTPUT_FIELDS
+                        if getattr(out, name) is not None and topic not in have},
+                events=out.events if "/out/mode_event" in have else ())
         if len(self.logged) and not final:
             stale = [k for k in self.logged if k < t]
             for k in stale:
@@ -440,6 +453,10 @@ class _Loop:
         tr.compare_us.append(cmp * 1e-3)
 
 
+_OUTPUT_FIELDS = (("estimate", "/out/estimate"), ("setpoint", "/out/setpoint"),
+                  ("joint_goals", "/out/joint_goals"), ("debug", "/out/control"))
+
+
 def _first(item: tuple) -> str:
     return item[0]
 
@@ -497,11 +514,10 @@ def _first_difference(tick: int, t: int, topic: str, a, b, a_json: Any = None) -
 
 def summary(rep: ReplayReport) -> dict[str, Any]:
     """The report as one JSON-ready dict (what `companion replay --json` prints)."""
-    import dataclasses
-
     out = {"ticks": rep.ticks, "outputs_compared": rep.outputs_compared,
            "mismatches": rep.mismatches, "missing_inputs": rep.missing_inputs,
-           "unmatched_outputs": rep.unmatched_outputs, "exact": rep.exact,
+           "unmatched_outputs": rep.unmatched_outputs, "tail_cut": rep.tail_cut,
+           "exact": rep.exact,
            "log_span_s": rep.log_span_s, "wall_s": rep.wall_s, "replay_rtf": rep.replay_rtf,
            "setpoint_angle_max_deg": rep.setpoint_angle_max_deg,
            "thrust_diff_max": rep.thrust_diff_max,
