@@ -27,6 +27,8 @@ DEG = math.pi / 180
 
 
 def _ctl(**kw):
+    """The paper's law alone: no heading band, the rate limit these cases were worked for."""
+    kw = {"heading_band_deg": 90.0, "max_heading_rate_radps": 1.5} | kw
     return TerrestrialController(TerrestrialConfig(**kw), VehicleModel())
 
 
