@@ -309,7 +309,15 @@ def _emit(cls: type, src: str, env: dict[str, Any], lines: list[str], counter: l
             tmpl = "{v}" if conv is None else f"_c{k}_{i}({{v}})"
             if conv is not None:
                 env[f"_c{k}_{i}"] = conv
-            if required:
+            n = _fixed_float_len(hint)
+            if required and hint is float:
+                # the common case inlined: a float is a float (ints and "NaN" take _float)
+                expr = f"(x if type(x := {d}[{f.name!r}]) is _F else _float(x))"
+            elif required and n:
+                checks = " and ".join(f"type(x[{j}]) is _F" for j in range(n))
+                expr = (f"(x if len(x := tuple({d}[{f.name!r}])) == {n} and {checks} "
+                        f"else _c{k}_{i}({d}[{f.name!r}]))")
+            elif required:
                 expr = tmpl.format(v=f"{d}[{f.name!r}]")
             else:
                 # fields with a default may be missing in logs written before they existed
@@ -331,6 +339,14 @@ def _emit(cls: type, src: str, env: dict[str, Any], lines: list[str], counter: l
     return o
 
 
+def _fixed_float_len(hint: Any) -> int:
+    """n for tuple[float, ... n times], else 0."""
+    if typing.get_origin(hint) is not tuple:
+        return 0
+    args = typing.get_args(hint)
+    return len(args) if args and Ellipsis not in args and all(a is float for a in args) else 0
+
+
 def _dataclass_decoder(cls: type) -> Callable[[dict], Any]:
     """dict -> `cls`, generated as straight-line source: nested messages inlined, slots set
     directly (about 3x faster than a generic loop, which matters for replay at many times real
@@ -338,7 +354,7 @@ def _dataclass_decoder(cls: type) -> Callable[[dict], Any]:
     if cls in _DECODERS:
         return _DECODERS[cls]
     env: dict[str, Any] = {"_float": _float, "_float_tuple": _float_tuple, "_missing": object(),
-                           "_new": object.__new__}
+                           "_new": object.__new__, "_F": float}
     lines: list[str] = []
     out = _emit(cls, "d", env, lines, [0])
     src = "def decode_obj(d):\n" + "".join(f"    {ln}\n" for ln in lines) + \
@@ -348,11 +364,21 @@ def _dataclass_decoder(cls: type) -> Callable[[dict], Any]:
     return env["decode_obj"]
 
 
+_BYTES_DECODERS: dict[type, Callable[[bytes], Any]] = {}
+
+
 def decoder(cls: type) -> Callable[[bytes], Any]:
     """A bytes -> `cls` function (built once per type; use it in loops)."""
-    obj = _dataclass_decoder(cls)
-    loads = orjson.loads
-    return lambda data: obj(loads(data))
+    dec = _BYTES_DECODERS.get(cls)
+    if dec is None:
+        obj = _dataclass_decoder(cls)
+        loads = orjson.loads
+
+        def dec(data: bytes) -> Any:
+            return obj(loads(data))
+
+        _BYTES_DECODERS[cls] = dec
+    return dec
 
 
 def decode(data: bytes | bytearray | memoryview | str, cls: type) -> Any:
