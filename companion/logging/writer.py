@@ -57,6 +57,7 @@ PROFILE = ""  # no MCAP profile: plain JSON channels
 LIBRARY = "companion.logging"
 FORMAT_VERSION = "1"
 RUN_RECORD = "run"  # metadata record that collects the scalar metadata entries
+STOPPED_RECORD = "companion.log.stopped"  # written when the free-space guard ends the log
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}
 _POLL_S = 0.01  # the writer thread drains the queue at least this often
@@ -262,10 +263,14 @@ class _Sink:
         st = os.statvfs(os.path.dirname(os.path.abspath(self.path)))
         free = st.f_bavail * st.f_frsize
         if free < self.min_free:
+            reason = (f"only {free / 1e6:.1f} MB free for {self.path} (log.min_free_bytes = "
+                      f"{self.min_free / 1e6:.1f} MB): the log file was finished and logging "
+                      "stopped")
+            # the log itself says why it ends (Foxglove shows metadata; read_metadata too)
+            self.writer.add_metadata(STOPPED_RECORD, {"reason": reason,
+                                                      "free_bytes": str(free)})
             self.finish()
-            raise LowDiskSpace(errno.ENOSPC, f"only {free / 1e6:.1f} MB free for "
-                               f"{self.path} (log.min_free_bytes = {self.min_free / 1e6:.1f} MB):"
-                               " the log file was finished and logging stopped")
+            raise LowDiskSpace(errno.ENOSPC, reason)
 
     def wait_s(self) -> float:
         return min(_POLL_S, max(self.next_flush - time.monotonic(), 0.0))

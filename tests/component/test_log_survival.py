@@ -127,6 +127,7 @@ def test_low_disk_space_finishes_the_file_and_stops_logging_loudly(tmp_path, bac
     st = log.close()
     assert st.failed and st.dropped >= 1
     assert reader.is_complete(path)  # finished before it stopped: a valid file, no recovery
+    assert "free" in reader.read_metadata(path)["companion.log.stopped"]["reason"]
     with open(path, "rb") as f:
         assert sum(1 for _ in make_reader(f).iter_messages()) > 0
 
