@@ -56,6 +56,7 @@ _KIND = {**dict.fromkeys(INPUT_TOPICS, _INPUT), **dict.fromkeys(OUTPUT_TOPICS, _
          TICK_TOPIC: _TICK}
 _TYPE_OF = {t: cls for cls, t in TOPIC.items()}
 _COLLECT_EVERY = 256 * 40  # ticks (about 40 s of a 250 Hz log)
+_KEEP_INPUTS_NS = 10_000_000_000  # an input no tick consumed within 10 s never will be
 
 
 @dataclass
@@ -90,6 +91,7 @@ class ReplayReport:
     missing_inputs: int = 0
     unmatched_outputs: int = 0  # logged outputs at a time no tick record has (not the tail's)
     tail_cut: bool = False  # the log ends without its footer (a crash); see _Loop.finish
+    unconsumed_inputs: int = 0  # logged inputs no tick consumed (dropped by the mailbox)
     wall_s: float = 0.0
     log_span_s: float = 0.0
     # counterfactual: how far the replayed outputs moved from the logged ones
@@ -343,12 +345,24 @@ class _Loop:
                 if n % 256 == 0:
                     if progress is not None:
                         progress()
+                    if len(pending) > 64:
+                        self._prune(t_ns)
                     if self.collect and n % _COLLECT_EVERY == 0:
                         # collection paused: reclaim any cycles now and then (a long log);
                         # counted in the next tick's decode time
                         gc.collect()
         if progress is not None:
             progress()
+
+    def _prune(self, t_ns: int) -> None:
+        """Forget inputs no tick consumed that arrived well before this one (the mailbox drops
+        what overflows it; a tick takes everything that has arrived): a long log's memory
+        stays flat."""
+        old = t_ns - _KEEP_INPUTS_NS
+        stale = [k for k, m in self.pending.items() if m.header.recv_ns < old]
+        for k in stale:
+            del self.pending[k]
+        self.rep.unconsumed_inputs += len(stale)
 
     def finish(self, cut: bool = False) -> None:
         """Compare the last tick. `cut`: the file ends without its footer (a crash): the last
@@ -360,6 +374,8 @@ class _Loop:
         # outputs logged after the last record: a live log cut between a tick's outputs and its
         # record (they are written before it). Not a difference: the log just ends there.
         self.logged.clear()
+        self.rep.unconsumed_inputs += len(self.pending)
+        self.pending.clear()
         if self.rep.compare_ns:
             self.rep.compare_ns[-1] += time.perf_counter_ns() - a
 
@@ -524,6 +540,7 @@ def summary(rep: ReplayReport) -> dict[str, Any]:
     out = {"ticks": rep.ticks, "outputs_compared": rep.outputs_compared,
            "mismatches": rep.mismatches, "missing_inputs": rep.missing_inputs,
            "unmatched_outputs": rep.unmatched_outputs, "tail_cut": rep.tail_cut,
+           "unconsumed_inputs": rep.unconsumed_inputs,
            "exact": rep.exact,
            "log_span_s": rep.log_span_s, "wall_s": rep.wall_s, "replay_rtf": rep.replay_rtf,
            "setpoint_angle_max_deg": rep.setpoint_angle_max_deg,

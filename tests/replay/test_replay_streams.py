@@ -4,6 +4,7 @@ shows its progress on long logs."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from pathlib import Path
 
@@ -34,9 +35,14 @@ def test_a_log_in_the_live_services_order_replays_exactly(tmp_path):
     meta = reader.read_metadata(GOLDEN)
     pipe = Pipeline(config_from_log(GOLDEN))
     log = McapLog(path, {"config": meta["run"]["config"]}, LogConfig())
+    extra = 0
     for t, inputs in _ticks(GOLDEN):
         for m in inputs:
             log.write(m, m.header.recv_ns)
+            if extra < 70 and type(m).__name__ == "ImuSample":  # what a full mailbox dropped
+                hdr = dataclasses.replace(m.header, seq=10**6 + extra)
+                log.write(dataclasses.replace(m, header=hdr), m.header.recv_ns)
+                extra += 1
         log.write(pipe.step(t, inputs), t)
     assert not log.close().failed
     order = [(topic, t) for topic, t, _ in reader.read_log(path)]
@@ -45,6 +51,7 @@ def test_a_log_in_the_live_services_order_replays_exactly(tmp_path):
     rep = replay(path)
     assert rep.exact and rep.ticks == len(_ticks(GOLDEN)), rep.first
     assert rep.outputs_compared == replay(GOLDEN).outputs_compared
+    assert rep.unconsumed_inputs == extra == 70
 
 
 def test_a_log_cut_short_replays_exactly_up_to_its_end(tmp_path):
