@@ -115,7 +115,7 @@ def test_converges_on_inclined_surfaces(gamma_deg):
     st = make_stream(gamma_deg, seed=0, disturbance_n=0.0)
     assert abs(st.thrust_scale_est - 1.02 / 1.02) < 0.01  # the scale absorbed bias and mass
     mhe = ContactMhe(MheConfig(), st.mass_nominal)
-    sols, idx = run(mhe, st)
+    sols, idx = run(mhe, st, every=2)  # a solve per two mocap samples (120 Hz)
     t = (st.t_ns[idx] - st.t_contact_ns) * 1e-9
     err = np.degrees(np.array([s.inclination_rad for s in sols]) - st.gamma_rad)
     late = t >= 0.5

@@ -117,25 +117,44 @@ class MheForm:
             self.solver = ca.qpsol("mhe_qp", "qrqp", prob, opts)
         self.lbg_dyn = np.zeros(self.ng_dyn)
         nc = self.ng - self.ng_dyn
-        # bounds as prebuilt DMs: converting a numpy array costs ~70 us per 1000 numbers, a
-        # third of a solve; only p and the duals change per call
-        self._lbg = {on: ca.DM(np.concatenate((self.lbg_dyn, np.zeros(nc) if on
-                                               else np.full(nc, -np.inf)))) for on in (0, 1)}
-        self._ubg = ca.DM(np.concatenate((self.lbg_dyn, np.full(nc, np.inf))))
-        self._bx: tuple | None = None
+        # zero-copy evaluation through casadi's buffer API: converting numpy arrays to DMs and
+        # back cost ~0.3 ms a solve, as much as qrqp itself
+        self._buf, self._trigger = self.solver.buffer()
+        self._in = [np.zeros(self.nz), np.zeros(self.np), np.full(self.nz, -np.inf),
+                    np.full(self.nz, np.inf), np.zeros(self.ng), np.zeros(self.ng),
+                    np.zeros(self.nz), np.zeros(self.ng)]
+        self._lbg = {on: np.concatenate((self.lbg_dyn, np.zeros(nc) if on
+                                         else np.full(nc, -np.inf))) for on in (False, True)}
+        self._in[5][self.ng_dyn:] = np.inf
+        self._out = [np.zeros(self.solver.numel_out(i)) for i in range(self.solver.n_out())]
+        for i, arr in enumerate(self._in):
+            self._buf.set_arg(i, memoryview(arr))
+        for i, arr in enumerate(self._out):
+            self._buf.set_res(i, memoryview(arr))
+        self._ix, self._ilx, self._ilg = (self.solver.index_out(k)
+                                          for k in ("x", "lam_x", "lam_g"))
 
     def set_bounds(self, lbx: np.ndarray, ubx: np.ndarray) -> None:
-        self._bx = (ca.DM(lbx), ca.DM(ubx))
+        self._in[2][:] = lbx
+        self._in[3][:] = ubx
 
     def solve(self, pvec, cone_on: bool, z0, lam_x0, lam_g0):
-        """One solve; z0 (the primal guess) is used by ipopt only: qrqp is an active-set method
-        whose start is the active set of the duals."""
-        x0 = ca.DM(z0) if self.kind == "nlp" else ca.DM()
-        lx = ca.DM() if lam_x0 is None else ca.DM(lam_x0)
-        lg = ca.DM() if lam_g0 is None else ca.DM(lam_g0)
-        r = self.solver.call([x0, ca.DM(pvec), self._bx[0], self._bx[1],
-                              self._lbg[int(cone_on)], self._ubg, lx, lg])
-        st = self.solver.stats()
-        return (r[0].full().ravel(), r[3].full().ravel(), r[4].full().ravel(),
+        """One solve; z0 (the primal guess) matters to ipopt only: qrqp is an active-set method
+        started from the duals' active set. Returns copies (the buffers are reused)."""
+        i = self._in
+        if z0 is not None:
+            i[0][:] = z0
+        i[1][:] = pvec
+        i[4][:] = self._lbg[bool(cone_on)]
+        if lam_x0 is None:
+            i[6].fill(0.0)
+            i[7].fill(0.0)
+        else:
+            i[6][:] = lam_x0
+            i[7][:] = lam_g0
+        self._trigger()
+        st = self._buf.stats()
+        o = self._out
+        return (o[self._ix].copy(), o[self._ilx].copy(), o[self._ilg].copy(),
                 bool(st.get("success", False)), str(st.get("return_status", "")),
                 int(st.get("iter_count", -1)))
