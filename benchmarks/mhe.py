@@ -10,7 +10,8 @@ on a 60 deg surface, F_n >= 8 N. Every mocap sample is a node and every node is 
 (240 Hz), warm-started, with the garbage collector kept out of the solve as the worker does.
 ipopt solves every 4th node of the same stream (its window is the same; it is slower than the
 samples). Times are wall clock per solve including the Python glue, on a shared 2-core box: the
-JSON carries the load average. incl_err_deg: RMS error of the inclination from 0.5 s after contact.
+JSON carries the load average, and cpu_* the thread CPU time of the same solves (incl. the
+estimator's post-processing). incl_err_deg: RMS error of the inclination from 0.5 s after contact.
 Goals: p99 < 1 ms at N = 20, < 3 ms at N = 50, >= 10x faster than ipopt.
 """
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -29,15 +31,35 @@ from companion.estimation.mhe import ContactMhe, MheConfig  # noqa: E402
 from companion.estimation.mhe.synthetic import make_stream, run  # noqa: E402
 
 
+class _CpuTimed:
+    """ContactMhe with the thread's CPU time of each solve recorded beside its wall clock: on a
+    box shared with other jobs the wall clock includes waiting for the core."""
+
+    def __init__(self, mhe):
+        self.mhe, self.cpu_ms = mhe, []
+
+    def push(self, *a):
+        return self.mhe.push(*a)
+
+    def solve(self):
+        c0 = time.thread_time_ns()
+        s = self.mhe.solve()
+        self.cpu_ms.append((time.thread_time_ns() - c0) * 1e-6)
+        return s
+
+
 def measure(st, cfg: MheConfig, every: int = 1) -> dict:
-    mhe = ContactMhe(cfg, st.mass_nominal, private_form=True)
+    mhe = _CpuTimed(ContactMhe(cfg, st.mass_nominal, private_form=True))
     sols, idx = run(mhe, st, every=every)
     t = (st.t_ns[idx] - st.t_contact_ns) * 1e-9
-    solved = [s for s in sols if s.status != "warmup"]
-    ms = [s.solve_ms for s in solved[5:]]  # the first solves are cold
+    first = next(i for i, s in enumerate(sols) if s.status != "warmup") + 5  # cold ones
+    solved = sols[first:]
+    ms = [s.solve_ms for s in solved]
+    cpu = mhe.cpu_ms[first:]
     inc = np.array([s.inclination_rad for s in sols])
     err = np.degrees(inc[t >= 0.5] - st.gamma_rad)
     return {"p50": pct(ms, 50), "p99": pct(ms, 99), "max": float(np.max(ms)),
+            "cpu_p50": pct(cpu, 50), "cpu_p99": pct(cpu, 99),
             "incl_rms": float(np.sqrt(np.mean(err ** 2))),
             "incl_max": float(np.max(np.abs(err))),
             "iters_p50": float(np.median([s.iterations for s in solved])),
@@ -58,6 +80,9 @@ def main() -> None:
         "p50_ms_n20": q20["p50"], "p99_ms_n20": q20["p99"], "max_ms_n20": q20["max"],
         "p50_ms_n50": q50["p50"], "p99_ms_n50": q50["p99"], "max_ms_n50": q50["max"],
         "ipopt_p50_ms_n20": ip20["p50"], "ipopt_p99_ms_n20": ip20["p99"],
+        "cpu_p50_ms_n20": q20["cpu_p50"], "cpu_p99_ms_n20": q20["cpu_p99"],
+        "cpu_p50_ms_n50": q50["cpu_p50"], "cpu_p99_ms_n50": q50["cpu_p99"],
+        "ipopt_cpu_p50_ms_n20": ip20["cpu_p50"], "ipopt_cpu_p99_ms_n20": ip20["cpu_p99"],
         "speedup_vs_ipopt_n20": ip20["p50"] / q20["p50"],
         "speedup_p99_vs_ipopt_n20": ip20["p99"] / q20["p99"],
         "incl_err_deg": q20["incl_rms"], "incl_max_err_deg": q20["incl_max"],

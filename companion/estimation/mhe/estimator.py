@@ -18,6 +18,7 @@ window ends (warm starts change the work, not the optimum: the problem is strict
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import time
@@ -92,7 +93,8 @@ class MheSolution:
     contact: the normal force exceeds cfg.contact_force_min_n.
     ok: the solver succeeded (else the fields hold the unconstrained filter's estimate).
     status: 'ok', 'warmup' (window not full: the filter's estimate), 'failed: <solver status>'
-    (or 'late' when the worker's deadline passed). solve_ms: wall-clock of the solve.
+    (or 'late' when the worker's deadline passed). solve_ms: wall clock of the whole solve()
+    call, packing and post-processing included.
     """
 
     stamp_ns: int
@@ -283,13 +285,14 @@ class ContactMhe:
         if guard:
             gc.disable()
         try:
-            t0 = time.perf_counter()
+            t0 = time.perf_counter_ns()
             out = self._solve()
-            ms = (time.perf_counter() - t0) * 1e3
+            sol = self._finish(*out)
+            ms = (time.perf_counter_ns() - t0) * 1e-6
         finally:
             if guard:
                 gc.enable()
-        return self._finish(*out, ms)
+        return dataclasses.replace(sol, solve_ms=ms)
 
     def _solve(self):
         n, b, form = self.n, self.buf, self.form
@@ -359,8 +362,7 @@ class ContactMhe:
             lg0[nd: form.ng - sc] = lgp[nd + sc:]
         return z0, lx0, lg0
 
-    def _finish(self, x, ok: bool, status: str, iters: int, solved: bool,
-                ms: float) -> MheSolution:
+    def _finish(self, x, ok: bool, status: str, iters: int, solved: bool) -> MheSolution:
         cfg, b = self.cfg, self.buf
         i = b.n - 1
         row = b.rows[i]
@@ -401,7 +403,7 @@ class ContactMhe:
             normal_inst_w=tuple(nrm.tolist()),
             inclination_rad=inclination_of(surf) if contact else math.nan,
             inclination_std_rad=std, confidence=conf, converged=converged, contact=contact,
-            ok=ok, status=status, solve_ms=ms, iterations=iters,
+            ok=ok, status=status, solve_ms=0.0, iterations=iters,
             p_w=tuple((np.asarray(x[0:3]) * 1e-3).tolist()), v_w=tuple(v.tolist()),
             cone_active=self._cone is not None and cfg.friction_cone)
 
