@@ -184,3 +184,26 @@ def test_config_is_described_and_validated():
     with pytest.raises(ValueError):
         load(MheConfig, {"solver": "osqp"})
     assert dataclasses.replace(MheConfig(), horizon=50).horizon == 50
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("gamma_deg", [30.0, 60.0, 90.0])
+def test_ten_seeds_with_the_profile_disturbance(gamma_deg):
+    """The worst of 10 seeds with everything above plus the profile's unmodelled 0.1 N
+    Ornstein-Uhlenbeck force (1 s): no estimator can tell it from the contact force, so at
+    F_n >= 8 N it costs ~0.7 deg per axis. Bounds: the worst seed's RMS from 0.5 s < 1.5 deg,
+    its surface estimate after 4 s of contact < 1 deg, its error 0.5 s after contact < 2 deg."""
+    worst_rms, worst_end, worst_05 = 0.0, 0.0, 0.0
+    for seed in range(10):
+        st = make_stream(gamma_deg, seed=seed)
+        sols, idx = run(ContactMhe(MheConfig(), st.mass_nominal), st, every=2)
+        t = (st.t_ns[idx] - st.t_contact_ns) * 1e-9
+        err = np.degrees(np.array([s.inclination_rad for s in sols]) - st.gamma_rad)
+        worst_rms = max(worst_rms, float(np.sqrt(np.mean(err[t >= 0.5] ** 2))))
+        worst_end = max(worst_end, abs(float(err[-1])))
+        worst_05 = max(worst_05, abs(float(err[np.searchsorted(t, 0.5)])))
+    print(f"gamma {gamma_deg}: worst RMS {worst_rms:.2f}, final {worst_end:.2f}, "
+          f"at 0.5 s {worst_05:.2f} deg")
+    assert worst_rms < 1.5
+    assert worst_end < 1.0
+    assert worst_05 < 2.0
