@@ -7,14 +7,16 @@ loops at 400 Hz, sensors, the companion's 250 Hz tick with EKF and controller), 
 `sim_rtf_logged` the same with the MCAP log written. Peer in the same run: RotorPy 3.0's own
 10 s hover with its SE3 controller at its default settings (`Environment(..., sim_rate=100)`),
 which is the field's reference Python quadrotor simulator. The best of `--repeats` runs of each
-is taken (the machine is shared; the best run is the least disturbed). Goals: sim_rtf >= 20 and
-ratio_vs_rotorpy >= 5.
+is taken (the machine is shared; the best run is the least disturbed); the runs alternate, ours
+then RotorPy's, so a load that comes and goes weighs on both alike, and the medians and their
+ratio are reported beside the best. Goals: sim_rtf >= 20 and ratio_vs_rotorpy >= 5.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import statistics
 import sys
 import tempfile
 import time
@@ -64,14 +66,18 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args()
-    ours_runs = [ours(a.seconds) for _ in range(a.repeats)]
-    rp_runs = [rotorpy(a.seconds) for _ in range(a.repeats)]
+    ours_runs, rp_runs = [], []
+    for _ in range(a.repeats):
+        ours_runs.append(ours(a.seconds))
+        rp_runs.append(rotorpy(a.seconds))
     logged = ours_logged(a.seconds)
+    med, rp_med = statistics.median(ours_runs), statistics.median(rp_runs)
     res = {
-        "sim_rtf": max(ours_runs), "sim_rtf_median": sorted(ours_runs)[len(ours_runs) // 2],
+        "sim_rtf": max(ours_runs), "sim_rtf_median": med,
         "sim_rtf_logged": logged,
-        "rotorpy_rtf": max(rp_runs),
+        "rotorpy_rtf": max(rp_runs), "rotorpy_rtf_median": rp_med,
         "ratio_vs_rotorpy": max(ours_runs) / max(rp_runs),
+        "ratio_vs_rotorpy_median": med / rp_med,
         "seconds": a.seconds, "repeats": a.repeats,
     }
     emit(res, a.json)
