@@ -7,6 +7,8 @@ simulator through the engine's log hook, as `companion sim` does, then replays i
 (`companion.replay.replay`) `--repeats` times. Reported:
 - `replay_rtf`: logged seconds per wall second of the exact replay (best run; every run in
   `replay_rtf_runs`), `exact_mismatches` (outputs that differ), `missing_inputs`;
+  `replay_cpu_rtf` per CPU second of the replay process (a shared machine's other load slows
+  the wall clock, not this);
 - per tick, median and p99 of the whole replay tick and of its parts: `decode` (reading,
   decompressing, decoding inputs and the tick record, cutting out the logged outputs), `step`
   (`Pipeline.step`), `compare` (encoding the replayed outputs, comparing bytes), and each
@@ -72,12 +74,15 @@ def pipeline_only(path: Path) -> dict:
     pipe = Pipeline(config_from_log(path))
     clock = time.perf_counter_ns
     steps = []
+    cpu0 = time.process_time()
     for t, inputs in ticks:
         a = clock()
         pipe.step(t, inputs)
         steps.append(clock() - a)
+    cpu = time.process_time() - cpu0
     span = (ticks[-1][0] - ticks[0][0]) * 1e-9
     return {"pipeline_only_rtf": span / (sum(steps) * 1e-9),
+            "pipeline_only_cpu_rtf": span / cpu,
             "pipeline_only_step_p50_us": pct(steps, 50) / 1e3,
             "pipeline_only_step_p99_us": pct(steps, 99) / 1e3}
 
@@ -137,6 +142,10 @@ def main() -> None:
         "replay_rtf": round(best.replay_rtf, 2),
         "replay_rtf_runs": [round(r.replay_rtf, 2) for r in runs],
         "replay_rtf_median": round(statistics.median(r.replay_rtf for r in runs), 2),
+        # CPU seconds of the replay process: on this shared 2-core machine the wall clock also
+        # counts the time other processes held the core
+        "replay_cpu_rtf": round(best.cpu_rtf, 2),
+        "replay_cpu_rtf_best": round(max(r.cpu_rtf for r in runs), 2),
         "exact_mismatches": best.mismatches,
         "all_runs_exact": all(r.exact for r in runs),
         "missing_inputs": best.missing_inputs,

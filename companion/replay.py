@@ -93,6 +93,7 @@ class ReplayReport:
     tail_cut: bool = False  # the log ends without its footer (a crash); see _Loop.finish
     unconsumed_inputs: int = 0  # logged inputs no tick consumed (dropped by the mailbox)
     wall_s: float = 0.0
+    cpu_s: float = 0.0  # CPU time of the replay: what wall_s would be on an idle core
     log_span_s: float = 0.0
     # counterfactual: how far the replayed outputs moved from the logged ones
     setpoint_angle_max_deg: float = 0.0
@@ -113,6 +114,12 @@ class ReplayReport:
     @property
     def replay_rtf(self) -> float:
         return self.log_span_s / self.wall_s if self.wall_s > 0 else math.inf
+
+    @property
+    def cpu_rtf(self) -> float:
+        """Logged seconds per CPU second: the speed on a core of its own (a shared machine's
+        other load slows `replay_rtf` but not this)."""
+        return self.log_span_s / self.cpu_s if self.cpu_s > 0 else math.inf
 
     def timing(self) -> dict[str, float]:
         """Medians and p99s of the per-tick times (us) and the share of each part."""
@@ -254,7 +261,7 @@ def replay(path: str | Path | Sequence[str | Path], overrides: Sequence[str] = (
         gc.disable()
     try:
         state = _Loop(rep, pipe, exact, collect=pause_gc)
-        wall0 = time.perf_counter()
+        wall0, cpu0 = time.perf_counter(), time.process_time()
         state.last_end = time.perf_counter_ns()
         for p in files:
             with open(p, "rb") as f:
@@ -266,6 +273,7 @@ def replay(path: str | Path | Sequence[str | Path], overrides: Sequence[str] = (
             progress(total_bytes, total_bytes, state.log_s())
         state.finish(cut=not is_complete(files[-1]))
         rep.wall_s = time.perf_counter() - wall0
+        rep.cpu_s = time.process_time() - cpu0
         rep.log_span_s = state.log_s()
     finally:
         if pause_gc and gc_was:
@@ -543,6 +551,7 @@ def summary(rep: ReplayReport) -> dict[str, Any]:
            "unconsumed_inputs": rep.unconsumed_inputs,
            "exact": rep.exact,
            "log_span_s": rep.log_span_s, "wall_s": rep.wall_s, "replay_rtf": rep.replay_rtf,
+           "cpu_s": rep.cpu_s, "cpu_rtf": rep.cpu_rtf,
            "setpoint_angle_max_deg": rep.setpoint_angle_max_deg,
            "thrust_diff_max": rep.thrust_diff_max,
            "estimate_pos_diff_max_m": rep.estimate_pos_diff_max_m,
