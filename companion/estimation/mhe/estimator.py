@@ -11,9 +11,13 @@ measurement is not counted twice. Hence with no active constraint the MHE's newe
 filter's posterior exactly (tests/unit/test_mhe.py). The filter also supplies the force covariance
 behind the confidence, the fallback answer of a failed solve, and the cone's release test.
 
-Deterministic: the answer depends only on what was pushed and on the solve times' sequence of
-window ends (warm starts change the work, not the optimum: the problem is strictly convex).
-`solve_ms` is wall-clock and the only field that is not reproducible.
+Deterministic: the force at a node depends only on what was pushed (warm starts change the
+work, not the optimum: the QP is strictly convex; tests/unit/test_mhe.py solves at two cadences);
+the averaged normal and the converged latch depend on which nodes were solved too, so in sim and
+replay solve at a fixed cadence. `solve_ms` is wall clock, the one field not reproducible.
+
+Garbage collection: `solve` disables the collector for its duration (cfg.gc_guard) and restores
+it; the switch is process-wide, so the tick thread also runs without it for those ~0.5 ms.
 """
 
 from __future__ import annotations
@@ -187,6 +191,8 @@ class ContactMhe:
         self._surf_ns = 0
 
     def set_mass(self, mass_kg: float) -> None:
+        """From the next node on (a payload grasped); the window's older steps then use the new
+        mass in the force's coefficient for at most N steps."""
         self.mass = float(mass_kg)
 
     def set_cone_normal(self, normal_w: Vec3 | None) -> None:
@@ -214,8 +220,9 @@ class ContactMhe:
         if arm_force_w is not None:
             acc = acc + np.asarray(arm_force_w, dtype=float) / self.mass
         acc[2] -= self.g
-        la = accel_noise_chol(self.cfg, self.mass, float(thrust_n), z_b,
-                              0.0 if self.nlp else 1.0, 0.0 if self.nlp else 1.0)
+        # the input noise linearised at u: the QP's process noise and, for both forms, the
+        # arrival filter's (data before the window had noisy inputs too)
+        la = accel_noise_chol(self.cfg, self.mass, float(thrust_n), z_b)
         i = self.buf.next_index()
         row = self.buf.rows[i]
         row[C_T] = (t_ns - self.t0_ns) * 1e-9
@@ -266,9 +273,8 @@ class ContactMhe:
         b.xhat[i] = xb + k @ (y - h @ xb)
         b.phat[i] = ikh @ pb @ ikh.T + k @ rm @ k.T
 
-    def _la(self, row: np.ndarray) -> np.ndarray:
-        if self.nlp:  # the nlp form estimates the inputs: only the isotropic floor is noise
-            return self.cfg.accel_std_mps2 * M2MM * np.eye(3)
+    @staticmethod
+    def _la(row: np.ndarray) -> np.ndarray:
         return row[C_L: C_L + 9].reshape(3, 3)
 
     # ------------------------------------------------------------------------------ solve

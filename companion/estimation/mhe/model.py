@@ -44,14 +44,12 @@ def rotmat_np(q) -> np.ndarray:
                      (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))))
 
 
-def accel_noise_chol(cfg: MheConfig, mass: float, thrust_n: float, z_b: np.ndarray,
-                     tilt_scale: float = 1.0, thrust_scale: float = 1.0) -> np.ndarray:
+def accel_noise_chol(cfg: MheConfig, mass: float, thrust_n: float, z_b: np.ndarray) -> np.ndarray:
     """Cholesky factor (m/s^2 per whitened unit) of the acceleration error covariance at one node:
-    (s_T^2 z z' + (U1 s_tilt)^2 (I - z z')) / m^2 + s_a^2 I. The scales switch the input part off
-    for the nlp form, which estimates the inputs instead."""
+    (s_T^2 z z' + (U1 s_tilt)^2 (I - z z')) / m^2 + s_a^2 I."""
     zz = np.outer(z_b, z_b)
-    s_t = cfg.thrust_std_frac * abs(thrust_n) * thrust_scale
-    s_tilt = abs(thrust_n) * cfg.tilt_std_rad * tilt_scale
+    s_t = cfg.thrust_std_frac * abs(thrust_n)
+    s_tilt = abs(thrust_n) * cfg.tilt_std_rad
     cov = (s_t * s_t * zz + s_tilt * s_tilt * (np.eye(3) - zz)) / (mass * mass)
     cov += cfg.accel_std_mps2 ** 2 * np.eye(3)
     return np.linalg.cholesky(cov)
