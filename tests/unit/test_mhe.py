@@ -130,6 +130,20 @@ def test_converges_on_inclined_surfaces(gamma_deg):
     assert not any(s.contact for s, tt in zip(sols, t, strict=True) if -0.7 < tt < -0.1)
 
 
+def test_a_wrong_cone_is_left_behind():
+    """Told the floor (a cone about +z) while the contact is a wall: the constrained estimate
+    still finds the wall (the cone is released or walks with the confident normal)."""
+    st = make_stream(90.0, seed=5, disturbance_n=0.0, t_approach=0.5, t_roll=2.0)
+    mhe = ContactMhe(MheConfig(), st.mass_nominal)
+    mhe.push(int(st.t_ns[0]), tuple(st.p_w[0]), st.q_wb[0], float(st.thrust_n[0]),
+             tuple(st.arm_force_w[0]))
+    mhe.set_cone_normal((0.0, 0.0, 1.0))
+    sols, _ = run(mhe, st, every=3, start=1)
+    last = sols[-1]
+    assert last.converged and last.cone_active
+    assert abs(math.degrees(last.inclination_rad) - 90.0) < 1.0
+
+
 def test_wheels_normal_beats_the_force_direction_under_lateral_friction():
     """Heading across a 60 deg slope the wheels hold ~m g sin(60) sideways: the force direction
     (the paper's reading) is off by degrees, the normal with the axle component removed is not."""

@@ -11,6 +11,12 @@ newest) a three-sided pyramid circumscribing the friction cone about the normal 
 F.t_i <= mu F.n for three tangents 120 deg apart, which implies F.n >= 0 (never pulls); a box on
 F; bounded whitened process noise |e| <= k. The measurement noise set V is left unbounded so
 that every QP is feasible whatever the data (an outlier costs, it cannot make the problem empty).
+
+Solver: casadi `qpsol` with `qrqp` (exact active set; 1 iteration per warm-started solve when
+nothing changes), per shared/research/estim.md faster than hpipm at N = 20 and 50. Measured here:
+with the pyramid on every 4th node qrqp often failed at a lost contact's apex (many nodes each
+with 3 active rows); on every 10th node (3 nodes at N = 20) it does not on the test data, and at
+N = 50 a few solves per contact loss still fail and are reported (ok False).
 """
 
 from __future__ import annotations
