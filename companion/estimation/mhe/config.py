@@ -39,9 +39,10 @@ class MheConfig:
     mu_cone: float = param(0.6, "", 0.05, 5.0,
                            "friction coefficient of the cone (a 3-sided pyramid circumscribes "
                            "it: up to 2 mu at its edges)")
-    cone_stride: int = param(10, "", 1, 50,
-                             "the cone on every this many nodes (and always the newest): F moves "
-                             "little per step, and each node's rows cost solve time")
+    cone_stride: int = param(0, "", 0, 200,
+                             "the cone on every this many nodes and the newest (0: N/2, i.e. the "
+                             "newest, middle and oldest): F moves little per step, and more "
+                             "cone nodes make qrqp fail at a lost contact's degenerate apex")
     cone_release_sigma: float = param(5.0, "", 1.0, 100.0,
                                       "drop the cone when the unconstrained estimate lies this "
                                       "many sigma outside it (a contact on another surface)")

@@ -65,17 +65,20 @@ Vec3 = tuple[float, float, float]
 _FORMS: dict[tuple, MheForm] = {}
 
 
+def cone_stride(cfg: MheConfig) -> int:
+    return cfg.cone_stride or max(1, cfg.horizon // 2)
+
+
 def _form(cfg: MheConfig, private: bool) -> MheForm:
-    """Shared per process and shape unless `private` (a casadi Function and its stats are not
+    """Shared per process and shape unless `private` (a casadi Function and its buffers are not
     for two threads at once)."""
+    args = (cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad, cfg.thrust_std_frac,
+            cone_stride(cfg))
     if private:
-        return MheForm(cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad,
-                       cfg.thrust_std_frac, cfg.cone_stride)
-    key = (cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad, cfg.thrust_std_frac,
-           cfg.cone_stride, cfg.noise_bound_sigma, cfg.force_bound_n)  # bounds live in the form
+        return MheForm(*args)
+    key = (*args, cfg.noise_bound_sigma, cfg.force_bound_n)  # the bounds live in the form
     if key not in _FORMS:
-        _FORMS[key] = MheForm(cfg.horizon, cfg.solver, cfg.max_iter, cfg.tilt_std_rad,
-                              cfg.thrust_std_frac, cfg.cone_stride)
+        _FORMS[key] = MheForm(*args)
     return _FORMS[key]
 
 
@@ -333,11 +336,19 @@ class ContactMhe:
             if cone is not None and self.cfg.friction_cone:
                 x[6:9], moved = _into_cone(x[6:9], cone, self.cfg.mu_cone)
                 if moved > 1e-2:  # not round-off: do not trust this solve
-                    return b.xhat[i_end], False, "failed: cone violated", iters, True
+                    return self._fallback(i_end, cone), False, "failed: cone violated", iters, True
                 self.projected += moved > 0.0
             return x, True, "ok", iters, True
         self._warm = None
-        return b.xhat[i_end], False, f"failed: {status}", iters, True
+        return self._fallback(i_end, cone), False, f"failed: {status}", iters, True
+
+    def _fallback(self, i: int, cone) -> np.ndarray:
+        """The filter's state, its force moved into the cone: even a failed solve (ok False, not
+        to be used) does not report a pulling force."""
+        x = self.buf.xhat[i].copy()
+        if cone is not None and self.cfg.friction_cone:
+            x[6:9] = _into_cone(x[6:9], cone, self.cfg.mu_cone)[0]
+        return x
 
     def _warm_start(self, w: np.ndarray, i0: int):
         """Shift the previous solution by the nodes pushed since; new nodes from the filter."""
@@ -362,7 +373,7 @@ class ContactMhe:
         lg0 = np.zeros(form.ng)
         nd = form.ng_dyn
         lg0[: nd - s * NX] = lgp[s * NX: nd]
-        cs = self.cfg.cone_stride
+        cs = cone_stride(self.cfg)
         if s % cs == 0:  # cone rows sit on every cs-th node: shift their duals with them
             sc = (s // cs) * N_CONE
             lg0[nd: form.ng - sc] = lgp[nd + sc:]
