@@ -117,6 +117,12 @@ class TerrestrialConfig:
                                     "uphill or downhill (a sideways heading hangs the weight "
                                     "on the side friction); 90 = no limit")
 
+    band_thrust_frac: float = param(0.92, "", 0.3, 1.0,
+                                    "the heading band is narrowed until holding still on the "
+                                    "slope needs at most this fraction of the thrust cap")
+    band_reserve_n: float = param(1.5, "N", 0.0, 20.0,
+                                  "force kept in reserve in that check (rolling friction, the "
+                                  "pen, accelerations)")
     thrust_c2: float = param(-0.002, "1/rad^2", -1.0, 1.0, "eq. 18: ||F||/mg, gamma^2 term")
     thrust_c1: float = param(0.0179, "1/rad", -1.0, 1.0, "eq. 18: ||F||/mg, gamma term")
     thrust_c0: float = param(0.6728, "", 0.0, 2.0, "eq. 18: ||F||/mg on the floor")
@@ -263,6 +269,26 @@ class TerrestrialController:
         self.saturated = False
         self.a_cmd_w: Vec3 = (0.0, 0.0, 0.0)
 
+    def _feasible_band(self, gamma: float, m: float, g: float, arm_force_w: Vec3,
+                       n: Vec3) -> float:
+        """The widest heading from uphill (up to `heading_band_deg`) whose standstill needs
+        stay within `band_thrust_frac` of the thrust cap: the weight's x_r part against the
+        thrust, its sideways part against the side friction (eq. 12), plus a reserve for
+        rolling friction and the pen (`band_reserve_n`)."""
+        c = self.cfg
+        f_n_arm = _dot(arm_force_w, n)
+        budget = c.band_thrust_frac * self.u_max
+        step = math.radians(1.0)
+        a = math.radians(c.heading_band_deg)
+        while a > 0.0:
+            f_x = m * g * math.cos(a) * math.sin(gamma) + c.band_reserve_n
+            f_n = max(c.min_normal_force_n, m * g * math.sin(a) * math.sin(gamma)
+                      / (c.mu_static * c.lateral_friction_use)) + c.band_reserve_n
+            if math.hypot(f_x, m * g * math.cos(gamma) - f_n_arm - f_n) <= budget:
+                return a
+            a -= step
+        return 0.0
+
     def update(self, dt: float, p_w: Vec3, v_w: Vec3, q_wb: Quat, ref: RefSample,
                surface: Surface, arm_force_w: Vec3 = (0.0, 0.0, 0.0),
                arm_torque_b: Vec3 = (0.0, 0.0, 0.0), mass_kg: float = 2.22,
@@ -336,7 +362,7 @@ class TerrestrialController:
             goal = _wrap(goal + math.pi)
         if gamma > math.radians(5.0) and c.heading_band_deg < 90.0:
             centre = 0.0 if abs(self.alpha_sp) <= 0.5 * math.pi else math.pi
-            half = math.radians(c.heading_band_deg)
+            half = self._feasible_band(gamma, m, g, arm_force_w, n)
             goal = _wrap(centre + max(-half, min(half, _wrap(goal - centre))))
         lim = c.max_heading_rate_radps * dt
         self.alpha_sp = _wrap(self.alpha_sp + max(-lim, min(lim, _wrap(goal - self.alpha_sp))))
@@ -349,6 +375,11 @@ class TerrestrialController:
         a0 = m * a_x + m * g * math.cos(alpha) * math.sin(gamma) + f_wh - f_arm[0]
         n0 = m * g * math.cos(gamma) - f_arm[2]
         lateral = -m * g * y_r[2] + f_arm[1]  # what the wheels' side friction must hold
+        # ... and what it will have to hold at the heading being turned to: the pressing needs
+        # PX4's pitch, which lags the heading; pressing ahead of the turn keeps the wheels
+        # from sliding sideways while it catches up
+        y_sp = rolling_axes(surface, self.alpha_sp)[1]
+        lateral = max(abs(lateral), abs(-m * g * y_sp[2] + f_arm[1]))
         x_r_b = qrotate_inv(q_wb, x_r)
         tau_x = _dot(arm_torque_b, x_r_b)  # carried by the wheels (eq. 12, 4th row)
         f_req = max(c.min_normal_force_n, abs(lateral) / (c.mu_static * c.lateral_friction_use),

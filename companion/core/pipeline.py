@@ -127,6 +127,7 @@ class Pipeline:
         ref, tip = self._reference(mode, est, sample, t_m, events)
 
         f0_w, n0_b = self._arm_wrench(est, t_m)
+        arm_only_w = f0_w  # the force balance counts the pen's push as the surface's
         tip_goal_b = (math.nan,) * 3
         tip_ref = (math.nan,) * 3
         if tip is not None and mode in (modes.AERIAL, modes.TERRESTRIAL):
@@ -152,7 +153,7 @@ class Pipeline:
             q_sp = qmul(q_sp, qexp(*self.torque_ff.update(dt, torque_b)))
         u = self.thrust.to_normalized(thrust_n)
         self.thrust.command(u, dt)
-        self._thrust_n, self._arm_force_w = self.thrust.to_newtons(u), arm_force_w
+        self._thrust_n, self._arm_force_w = self.thrust.to_newtons(u), arm_only_w
         setpoint = AttitudeSetpoint(header=hdr, q_wb=q_sp, thrust=u, thrust_n=thrust_n)
         nan = math.nan
         debug = ControlDebug(
