@@ -618,6 +618,8 @@ class McapLog:
                 pipe.write(_FRAME.pack(0))  # "finish the file"
                 pipe.flush()
         except (OSError, ValueError) as exc:  # the pipe broke: the process died
+            # it may have died reporting why (a full disk): let that reason be the error
+            self._done.wait(5.0)
             self._fail(f"log process lost: {type(exc).__name__}: {exc}")
         finally:
             with contextlib.suppress(OSError, ValueError):
