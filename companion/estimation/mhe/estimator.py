@@ -22,7 +22,6 @@ it; the switch is process-wide, so the tick thread also runs without it for thos
 
 from __future__ import annotations
 
-import dataclasses
 import gc
 import math
 import time
@@ -295,13 +294,10 @@ class ContactMhe:
             gc.disable()
         try:
             t0 = time.perf_counter_ns()
-            out = self._solve()
-            sol = self._finish(*out)
-            ms = (time.perf_counter_ns() - t0) * 1e-6
+            return self._finish(*self._solve(), t0)
         finally:
             if guard:
                 gc.enable()
-        return dataclasses.replace(sol, solve_ms=ms)
 
     def _solve(self):
         n, b, form = self.n, self.buf, self.form
@@ -379,7 +375,8 @@ class ContactMhe:
             lg0[nd: form.ng - sc] = lgp[nd + sc:]
         return z0, lx0, lg0
 
-    def _finish(self, x, ok: bool, status: str, iters: int, solved: bool) -> MheSolution:
+    def _finish(self, x, ok: bool, status: str, iters: int, solved: bool,
+                t0_ns: int) -> MheSolution:
         cfg, b = self.cfg, self.buf
         i = b.n - 1
         row = b.rows[i]
@@ -415,12 +412,13 @@ class ContactMhe:
         surf = self._average(nrm, std, contact and ok, stamp)
         if ok and solved:  # the cone follows the contact's averaged normal, not one solve's
             self._update_cone(surf, conf, y_b, i)
+        ms = (time.perf_counter_ns() - t0_ns) * 1e-6  # all but building the result
         return MheSolution(
             stamp_ns=stamp, force_w=tuple(f.tolist()), normal_w=tuple(surf.tolist()),
             normal_inst_w=tuple(nrm.tolist()),
             inclination_rad=inclination_of(surf) if contact else math.nan,
             inclination_std_rad=std, confidence=conf, converged=converged, contact=contact,
-            ok=ok, status=status, solve_ms=0.0, iterations=iters,
+            ok=ok, status=status, solve_ms=ms, iterations=iters,
             p_w=tuple((np.asarray(x[0:3]) * 1e-3).tolist()), v_w=tuple(v.tolist()),
             cone_active=self._cone is not None and cfg.friction_cone)
 
