@@ -84,6 +84,9 @@ class MocapProfile:
     loss_frac: float = param(0.005, "", 0.0, 0.5, "frames lost at random")
     occlusion_s: float = param(0.2, "s", 0.0, 10.0, "duration of the per-minute occlusion")
     occlusions_per_min: float = param(1.0, "1/min", 0.0, 60.0, "occlusions per minute")
+    scripted_occlusions: tuple[tuple[float, float], ...] = param(
+        (), "s", 0.0, 3600.0, "extra occlusions a scenario scripts, (start, duration) each "
+        "(failsafe scenarios; added to the profile's, never instead)")
 
 
 @config

@@ -129,6 +129,8 @@ class Mocap:
                 t0 = start + (0.1 + 0.8 * uniforms()) * span
                 self.occlusions.append((round(t0 * 1e9), round((t0 + prof.occlusion_s) * 1e9)))
                 start += window
+        for t0, d in prof.scripted_occlusions:
+            self.occlusions.append((round(t0 * 1e9), round((t0 + d) * 1e9)))
         self.frame = 0
         self.next_ns = 0.0
         self.seq = 0

@@ -106,7 +106,8 @@ class Pipeline:
         if est is not None and surf is not None:
             touch = self.contact.update(t_ns, dt, est.p_w, est.q_wb, surf.n_w, surf.point_w,
                                         self._specific_force_b(est), self.cfg.vehicle.mass_kg,
-                                        self._thrust_n, self._arm_force_w, self._pressing_n)
+                                        self._thrust_n, self._arm_force_w, self._pressing_n,
+                                        geometry_ok=healthy)
         self._note(events, self.modes.update(
             t_ns, healthy, self.last_fcu, in_contact=touch is not None and touch.in_contact,
             thrust_exhausted=self._exhausted(t_ns), settle_s=self.cfg.contact.settle_s))
@@ -247,7 +248,9 @@ class Pipeline:
                 self.arm.go(t_m, self.cfg.arm_control.failsafe_q_rad, self._q_now(t_m))
             return RefSample(est.p_w, (0.0, 0.0, -FAILSAFE_DESCENT_MPS), _ZERO,
                              self.ref_yaw, -1), None
-        if mode in (modes.FAILSAFE_HOLD, modes.CONTACT, modes.FAILSAFE_ATTACHED):
+        if mode == modes.FAILSAFE_ATTACHED:  # the estimate drifts: no position to hold
+            return RefSample(est.p_w, _ZERO, _ZERO, self.ref_yaw, -1), None
+        if mode in (modes.FAILSAFE_HOLD, modes.CONTACT):
             if self._hold is None:  # on entry: where we are (clear of the surface if off it)
                 p = est.p_w
                 surf = self._surface_attached

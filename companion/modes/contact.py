@@ -97,8 +97,11 @@ class ContactMonitor:
 
     def update(self, t_ns: int, dt: float, p_w: Vec3, q_wb: Quat, n_w: Vec3, point_w: Vec3,
                specific_force_b: Vec3, mass_kg: float, thrust_n: float,
-               arm_force_w: Vec3, pressing_n: float = 0.0) -> ContactState:
-        """`pressing_n`: the normal force the controller presses with (0 off the surface)."""
+               arm_force_w: Vec3, pressing_n: float = 0.0,
+               geometry_ok: bool = True) -> ContactState:
+        """`pressing_n`: the normal force the controller presses with (0 off the surface).
+        `geometry_ok` False (the estimator coasting without mocap): the pose drifts, so the
+        gap is not evidence; the force balance alone keeps the contact."""
         c = self.cfg
         s_w = qrotate(q_wb, specific_force_b)
         z_w = qrotate(q_wb, (0.0, 0.0, 1.0))
@@ -111,7 +114,7 @@ class ContactMonitor:
         self.push_n = sum(self._f[i] * n_w[i] for i in range(3))
         self.gap_m = rim_gap_m(p_w, q_wb, n_w, point_w, self.radius_m, self.half_track_m)
         if self.in_contact:
-            agree = self.gap_m <= c.gap_off_m and self.push_n >= max(
+            agree = (self.gap_m <= c.gap_off_m or not geometry_ok) and self.push_n >= max(
                 c.force_off_n, c.lost_push_frac * pressing_n)
             hold = c.lost_s
         else:

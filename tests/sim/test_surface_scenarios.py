@@ -3,6 +3,8 @@ sequence, and the failsafe when the wall ends under the wheels (lockstep, realis
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from sim.engine import LockstepSim
@@ -40,3 +42,16 @@ def test_wall_ending_under_the_wheels_ends_in_a_defined_safe_state():
     # holding clear of the board, upright, near where it left it
     p = r.trace.p_true[-1]
     assert p[0] < 0.83 - 0.03 and p[2] > 0.5
+
+
+def test_mocap_occluded_while_attached_presses_in_place_then_leaves():
+    r, _ = _run("failsafe-occluded-attached", 1)
+    seq = [e.mode for e in r.events]
+    assert seq[-2:] == ["failsafe_attached", "failsafe_hold"]
+    t = r.trace.t
+    i0 = next(i for i, m in enumerate(r.trace.mode) if m == "failsafe_attached")
+    i1 = next(i for i, m in enumerate(r.trace.mode) if m == "failsafe_hold")
+    assert t[i1] - t[i0] > 2.0  # held on the board through the 2 s of darkness and 1 s after
+    moved = max(math.dist(r.trace.p_true[i], r.trace.p_true[i0]) for i in range(i0, i1))
+    assert moved < 0.03  # the wheels' friction held it
+    assert r.trace.mode[-1] == "failsafe_hold" and r.trace.p_true[-1][2] > 0.5
