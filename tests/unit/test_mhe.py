@@ -79,6 +79,25 @@ def test_unconstrained_mhe_equals_the_kalman_filter():
     assert np.linalg.norm(sols[-1].force_w) > 5.0
 
 
+def test_velocity_rows_keep_the_equivalence():
+    """Velocity measurements on some nodes (the paper's h measures V too): still the filter's
+    answer, and the velocity is fused (the estimate moves towards a biased velocity)."""
+    st = make_stream(30.0, seed=2, t_approach=0.5, t_roll=0.4, noise=False)
+    cfg = MheConfig(friction_cone=False, noise_bound_sigma=0.0)
+    a, b = ContactMhe(cfg, st.mass_nominal), ContactMhe(cfg, st.mass_nominal)
+    for k in range(len(st.t_ns)):
+        args = (int(st.t_ns[k]), tuple(st.p_w[k]), st.q_wb[k], float(st.thrust_n[k]),
+                tuple(st.arm_force_w[k]))
+        v = tuple(st.v_true_w[k] + 0.05) if k % 3 == 0 else None  # 5 cm/s off
+        a.push(*args, v_w=v)
+        b.push(*args)
+    sa = a.solve()
+    x, _ = a.filter_state()
+    np.testing.assert_allclose(sa.force_w, x[6:9], atol=1e-9)
+    np.testing.assert_allclose(sa.v_w, x[3:6], atol=1e-9)
+    assert np.mean(np.subtract(sa.v_w, b.solve().v_w)) > 1e-3
+
+
 def test_contact_loss_never_reports_a_pulling_force():
     """After the contact ends (F = 0 true) the unconstrained filter's force wanders to pulling
     values; the MHE's stays in the friction cone about the held normal, so it never pulls."""

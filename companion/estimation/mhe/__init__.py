@@ -7,7 +7,7 @@ Wiring it into the pipeline:
   attitude at that stamp, thrust_n = ThrustModel.to_newtons(u_lagged) (the online scale and the
   motor lag applied), arm_force_w the arm's force on the vehicle in world (RNEA reaction, its
   weight included; then construct with the chassis mass), v_w only if a velocity measurement is
-  wanted (the paper's h has V; mocap positions alone were as good on the test data);
+  wanted (the paper's h has V; on the synthetic data a 5 mm/s velocity did not help);
 - solve at any cadence (every node or every few); in sim and replay at a fixed cadence with the
   solution released after a fixed latency, which keeps runs reproducible;
 - use a solution while `converged` (the terrestrial controller's gamma, K(gamma), ||F||(gamma))
