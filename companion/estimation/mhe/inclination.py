@@ -15,7 +15,9 @@ reversal the friction's unknown sign: +-mu_r rad) and the rolling direction's (t
 the surface: n = y_b x s_hat; error: the velocity's noise across the surface over the speed).
 `wheel_normal` fuses the two angles by their variances; a reversal leaves the force's reading
 alone, fast rolling leans on the kinematic one. It assumes the axle passes through the tracked
-body origin (sim profile: axle_offset_b = 0); else set `kinematic_floor_rad` large.
+body origin (sim profile: axle_offset_b = 0). Off by default (kinematic_floor_rad = 10 rad): on
+the synthetic data at 0.1 m/s the MHE velocity's component across the surface scattered by
+4.7 mm/s, a 3.9 deg RMS reading, worse than the force's; worth it at higher rolling speeds.
 """
 
 from __future__ import annotations

@@ -15,8 +15,9 @@ that every QP is feasible whatever the data (an outlier costs, it cannot make th
 Solver: casadi `qpsol` with `qrqp` (exact active set; 1 iteration per warm-started solve when
 nothing changes), per shared/research/estim.md faster than hpipm at N = 20 and 50. Measured here:
 with the pyramid on every 4th node qrqp often failed at a lost contact's apex (many nodes each
-with 3 active rows); on every 10th node (3 nodes at N = 20) it does not on the test data, and at
-N = 50 a few solves per contact loss still fail and are reported (ok False).
+with 3 active rows); on the newest, middle and oldest node only (the default) it did not at
+N = 20 on the test data, and at N = 50 about one solve per contact loss still failed (reported,
+ok False).
 """
 
 from __future__ import annotations
