@@ -48,7 +48,10 @@ def tip_errors(r: RunResult) -> dict:
     if not errs:
         return {}
     e = np.asarray(errs)
+    planned = sum(1 for t in comp.mission if t.tip)
     return {"tip_error_avg_m": float(e.mean()), "tip_error_max_m": float(e.max()),
+            "strokes_planned": planned,
+            "strokes_drawn": int(len(np.unique(tasks[drawing]))),
             "pen_contact_frac": float(np.mean(contact)),
             "drawing_s": len(e) / comp.tick_hz}
 

@@ -156,7 +156,8 @@ class Task:
     surface: str = param("", "", desc="name of the surface (`surfaces`) the task works on: "
                          "attach/detach, and a drawing task's pen")
     tip: bool = param(False, "", desc="the task's path is the tool tip's (a pen drawing on "
-                      "`surface`); the vehicle's path and the arm's share follow from it")
+                      "`surface`: a circle or arc, or with goto a line from `center_w` to "
+                      "`target_w`); the vehicle's path and the arm's share follow from it")
 
 
 @config

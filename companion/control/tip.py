@@ -43,6 +43,13 @@ class TipConfig:
     aerial_standoff_m: float = param(0.03, "m", 0.0, 0.3,
                                      "drawing in flight: the wheel rims stay this far off the "
                                      "surface")
+    pen_down_s: float = param(0.4, "s", 0.0, 5.0,
+                               "a drawing starts by holding still this long while the arm puts "
+                               "the pen on the figure's start (not scored as drawing)")
+    arm_across_m: float = param(0.07, "m", 0.0, 0.3,
+                                "a stroke on a surface at most twice this wide is rolled "
+                                "straight, the arm drawing its width across the body (the arm "
+                                "reaches ~0.10 m across at the wheels' distance)")
     max_heading_deg: float = param(30.0, "deg", 0.0, 90.0,
                                    "drawing on a surface: the vehicle's path keeps its heading "
                                    "within this of the uphill direction (on a wall, a sideways "

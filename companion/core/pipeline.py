@@ -132,7 +132,7 @@ class Pipeline:
         tip_goal_b = (math.nan,) * 3
         tip_ref = (math.nan,) * 3
         if tip is not None and mode in (modes.AERIAL, modes.TERRESTRIAL):
-            tip_ref = tip[0]
+            tip_ref = tip[0] if sample.drawing else tip_ref
             f0_w, n0_b, tip_goal_b = self._track_tip(t_m, est, ref, sample, f0_w, n0_b)
         if self.cfg.aerial.compensate_arm:
             mass, arm_force_w = self.cfg.vehicle.mass_kg, f0_w

@@ -14,7 +14,10 @@ uphill coordinate z and narrows the across coordinate y to a lens, y_v = sign(y)
 L = A (1 - (z/h)^2)^2 on the figure's half height h: vertical tangents at the top and bottom (the
 vehicle stops and rolls back without turning), slope at most 8 A / (3 sqrt(3) h), which sets A
 from the heading limit. The arm covers the rest, y - y_v (at most 9 cm for the 0.15 m circle,
-inside the arm's +-10 cm across the body at the wheels' distance).
+inside the arm's +-10 cm across the body at the wheels' distance). A stroke narrower than
+twice `tip.arm_across_m` (a letter's) is rolled straight instead: the vehicle keeps the stroke's
+middle across and follows it uphill and down, heading uphill, and the arm draws its width (a
+column). An `attach` right before a drawing aims at where that drawing's vehicle path starts.
 """
 
 from __future__ import annotations
@@ -66,6 +69,7 @@ class KnownSurface:
 class MissionSample:
     ref: RefSample  # the vehicle's reference
     tip: tuple[Vec3, Vec3, Vec3] | None  # the tip's (p, v, a) on a drawing task
+    drawing: bool  # the pen is on the figure (False while it is put down at the start)
     task: int
     surface: KnownSurface | None  # the surface the task works on
     task_over: bool  # the task's planned motion has ended
@@ -97,6 +101,34 @@ class _Lens:
         v = tuple((b - a) / (2 * e) for a, b in zip(pm, pp, strict=True))
         a = tuple((b - 2 * c + m) / (e * e) for m, c, b in zip(pm, p0, pp, strict=True))
         return p0, v, a
+
+
+class _Column:
+    """A narrow stroke rolled straight: the vehicle keeps the stroke's middle across the
+    surface and follows the tip uphill and down; the arm draws the across part."""
+
+    def __init__(self, tip_seg, surf: KnownSurface, across_mid: float, offset: Vec3):
+        self.tip, self.offset, self.duration = tip_seg, offset, tip_seg.duration
+        self.across, self.mid = surf.surface.across_w, across_mid
+
+    def at(self, tau: float):
+        p, v, a = self.tip.at(tau)
+        k = self.across
+        dy = self.mid - _dot(p, k)
+        return (_add(_add(p, k, dy), self.offset), _add(v, k, -_dot(v, k)),
+                _add(a, k, -_dot(a, k)))
+
+
+class _Delayed:
+    """A segment that waits `delay` at its start point first."""
+
+    def __init__(self, seg, delay: float):
+        self.seg, self.delay, self.duration = seg, delay, seg.duration + delay
+
+    def at(self, tau: float):
+        if tau < self.delay:
+            return self.seg.at(0.0)[0], _ZERO, _ZERO
+        return self.seg.at(tau - self.delay)
 
 
 class _Offset:
@@ -173,14 +205,15 @@ class Mission:
     def sample(self, t: float) -> MissionSample:
         tau = t - self.t0
         p, v, a, yaw = self._at(self._segs, tau)
-        tip = None
+        tip, drawing = None, False
         if self._tip_segs and not self.done and tau >= self._tip_segs[0][0]:
             t0, seg = self._tip_segs[0]
             tip = seg.at(min(tau - t0, seg.duration))
+            drawing = tau >= t0 + self.cfg.tip.pen_down_s
         over = self.done or tau >= self.t_end
         if over:
             v, a = _ZERO, _ZERO
-        return MissionSample(RefSample(p, v, a, yaw, self.index), tip, self.index,
+        return MissionSample(RefSample(p, v, a, yaw, self.index), tip, drawing, self.index,
                              None if self.done else self.surface_of(), over)
 
     @staticmethod
@@ -212,7 +245,8 @@ class Mission:
         if task.kind == "attach":
             n = surf.n_w
             y = surf.facing_yaw() if surf.surface.gamma_rad > 1e-6 else yaw
-            touch = _add(task.target_w, n, r_wh)  # body origin with the rims on the surface
+            aim = self.stroke_start_w(self.index + 1) or task.target_w
+            touch = _add(aim, n, r_wh)  # body origin with the rims on the surface
             standoff = _add(touch, n, cc.standoff_m)
             if math.dist(p, standoff) > 1e-3:
                 add(_Line(p, standoff, vmax, amax), y)
@@ -243,18 +277,56 @@ class Mission:
         self.end_w = p
 
     def _plan_tip(self, task: Task, p: Vec3, surf: KnownSurface, vmax, amax, add) -> None:
-        """A drawing: the tip's circle on the surface, the vehicle's path from it."""
+        """A drawing: the tip's stroke on the surface, the vehicle's path from it."""
+        tip, veh = self._stroke(self.index, vmax, amax)
+        start = veh.at(0.0)[0]
+        y = surf.facing_yaw()
+        if math.dist(p, start) > 1e-3:  # to the figure's start, the pen along (not drawing)
+            add(_Line(p, start, vmax, amax), y)
+        # the pen is put down on the start first, the vehicle holding still
+        d = self.cfg.tip.pen_down_s
+        add(_Delayed(veh, d), y, tip_seg=_Delayed(tip, d))
+
+    def _stroke(self, i: int, vmax: float, amax: float):
+        """(tip segment, vehicle segment) of drawing task i. The tip's: a line from `center_w`
+        to `target_w` (goto), or a circle or arc (`turns` < 1) about `center_w` in the
+        surface, turning about its normal (or the opposite when `axis_w` says so). The
+        vehicle's: in flight the tip's at the standoff; on the surface a column when the
+        stroke is narrow enough for the arm across the body, else the lens (module doc)."""
+        task, surf = self.tasks[i], self.surfaces[self.tasks[i].surface]
         tc, r_wh = self.cfg.tip, self.cfg.terrestrial.wheel_radius_m
         n = surf.n_w
-        tip = _Circle(task.center_w, task.radius_m, n, task.turns, vmax, amax)
-        if self.on_surface[self.index]:
-            veh = _Lens(tip, task.center_w, surf, task.radius_m,
-                        math.radians(tc.max_heading_deg), tuple(r_wh * x for x in n))
-        else:
-            veh = _Offset(tip, tuple((r_wh + tc.aerial_standoff_m) * x for x in n))
-        y = surf.facing_yaw()
-        start = veh.at(0.0)[0]
-        if math.dist(p, start) > 1e-3:  # to the figure's start, the pen along (not drawing)
-            lead = _Line(p, start, vmax, amax)
-            add(lead, y)
-        add(veh, y, tip_seg=tip)
+        if task.kind == "circle":
+            flip = sum(a * b for a, b in zip(task.axis_w, n, strict=True)) < -0.5
+            axis = tuple(-x for x in n) if flip else n
+            tip = _Circle(task.center_w, task.radius_m, axis, task.turns, vmax, amax)
+        else:  # a line stroke, from `center_w` to `target_w`
+            tip = _Line(task.center_w, task.target_w, vmax, amax)
+        if not self.on_surface[i]:
+            return tip, _Offset(tip, tuple((r_wh + tc.aerial_standoff_m) * x for x in n))
+        across = [_dot(tip.at(tip.duration * k / 50)[0], surf.surface.across_w)
+                  for k in range(51)]
+        mid = 0.5 * (max(across) + min(across))
+        if 0.5 * (max(across) - min(across)) <= tc.arm_across_m:
+            return tip, _Column(tip, surf, mid, tuple(r_wh * x for x in n))
+        if task.kind != "circle":
+            raise ConfigError([f"mission[{i}]: a stroke {max(across) - min(across):.3f} m wide "
+                               "on the surface: lines wider than the arm reaches across "
+                               f"(2 x tip.arm_across_m = {2 * tc.arm_across_m:.2f} m) cannot "
+                               "be rolled"])
+        return tip, _Lens(tip, task.center_w, surf, task.radius_m,
+                          math.radians(tc.max_heading_deg), tuple(r_wh * x for x in n))
+
+    def stroke_start_w(self, i: int) -> Vec3 | None:
+        """The point on the surface under the vehicle where drawing task i starts (an attach
+        before it aims there), or None if task i is not a drawing."""
+        if not 0 <= i < len(self.tasks) or not self.tasks[i].tip:
+            return None
+        task = self.tasks[i]
+        surf = self.surfaces[task.surface]
+        lim = self.cfg.reference
+        vmax = min(task.speed_mps or lim.max_speed_mps, lim.max_speed_mps)
+        _, veh = self._stroke(i, vmax, lim.max_accel_mps2)
+        v0 = veh.at(0.0)[0]
+        r_wh = self.cfg.terrestrial.wheel_radius_m
+        return tuple(v0[k] - r_wh * surf.n_w[k] for k in range(3))
