@@ -44,6 +44,10 @@ class Vehicle:
         self.sag_time = prof.battery_sag_time_s
         half = prof.diagonal_m / 2.0 / math.sqrt(2.0)
         self.rotors = tuple((sx * half, sy * half, spin) for sx, sy, spin in _DIRS)
+        # each rotor's lever about the centre of mass (y, x) and its spin, for the torques
+        self._levers = (tuple(ry - self.cy for _, ry, _ in self.rotors),
+                        tuple(rx - self.cx for rx, _, _ in self.rotors),
+                        tuple(spin for _, _, spin in self.rotors))
         self.dist_sigma = prof.dist_sigma_n
         self.dist_tau = prof.dist_tau_s
         self._n = normals
@@ -149,11 +153,10 @@ class Vehicle:
 
         # torques about the centre of mass, body axes (the rotors are in the z_b = 0 plane, so
         # a CoM offset along z_b adds no torque from the thrust)
-        (r0x, r0y, sp0), (r1x, r1y, sp1), (r2x, r2y, sp2), (r3x, r3y, sp3) = self.rotors
-        cx, cy = self.cx, self.cy
+        (ly0, ly1, ly2, ly3), (lx0, lx1, lx2, lx3), (sp0, sp1, sp2, sp3) = self._levers
         etx, ety, etz = self.ext_torque_b
-        tx = (r0y - cy) * t0 + (r1y - cy) * t1 + (r2y - cy) * t2 + (r3y - cy) * t3 + etx
-        ty = -((r0x - cx) * t0 + (r1x - cx) * t1 + (r2x - cx) * t2 + (r3x - cx) * t3) + ety
+        tx = ly0 * t0 + ly1 * t1 + ly2 * t2 + ly3 * t3 + etx
+        ty = -(lx0 * t0 + lx1 * t1 + lx2 * t2 + lx3 * t3) + ety
         tz = self.kappa * (sp0 * t0 + sp1 * t1 + sp2 * t2 + sp3 * t3) + etz
 
         # rotation matrix once, for every frame change of the step

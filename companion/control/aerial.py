@@ -24,6 +24,7 @@ class AerialController:
         self.cfg = cfg
         self.g = vehicle.gravity_mps2
         self.max_tilt = math.radians(cfg.max_tilt_deg)
+        self._tan_max_tilt = math.tan(self.max_tilt)
         self.reset()
 
     def reset(self) -> None:
@@ -80,7 +81,7 @@ class AerialController:
         f[2] = max(f[2], 0.1 * m * self.g)  # never ask to push down
         # tilt limit: keep the vertical component, shorten the horizontal one
         fh = math.hypot(f[0], f[1])
-        max_h = f[2] * math.tan(self.max_tilt)
+        max_h = f[2] * self._tan_max_tilt
         if fh > max_h:
             f[0] *= max_h / fh
             f[1] *= max_h / fh

@@ -30,6 +30,11 @@ class ThrustModel:
         self.u_lagged = hover  # the commanded thrust through the nominal motor lag
         self.accepted = 0
         self.rejected = 0
+        # per-sample constants of `update` (it runs for every IMU sample in flight)
+        self._q = cfg.process_noise**2
+        self._r = cfg.accel_noise_mps2**2
+        self._k_dt = -1.0
+        self._k_lag = 0.0
 
     def set_mass(self, mass_kg: float) -> None:
         self.mass = mass_kg
@@ -47,17 +52,19 @@ class ThrustModel:
 
     def command(self, u: float, dt: float) -> None:
         """Record the thrust sent, through the motors' lag, for the next measurement."""
-        k = 1.0 - math.exp(-dt / self.motor_tau_s)
-        self.u_lagged += (u - self.u_lagged) * k
+        if dt != self._k_dt:  # the tick period is fixed: exp() once
+            self._k_dt = dt
+            self._k_lag = 1.0 - math.exp(-dt / self.motor_tau_s)
+        self.u_lagged += (u - self.u_lagged) * self._k_lag
 
     def update(self, dt: float, specific_force_z: float) -> None:
         """Fuse one bias-corrected accelerometer z reading (m/s^2) taken in free flight."""
         if not self.cfg.learn or self.u_lagged < 0.05:
             return
-        self.var += self.cfg.process_noise**2 * dt
+        self.var += self._q * dt
         h = self.u_lagged * self.t_max / self.mass  # d(specific force)/d(scale)
         innov = specific_force_z - h * self.scale
-        r = self.cfg.accel_noise_mps2**2
+        r = self._r
         s = h * h * self.var + r
         if innov * innov > 25.0 * s:  # a bump or a contact, not thrust: skip it
             self.rejected += 1
