@@ -53,6 +53,8 @@ class Trace:
     tip_ref: list[tuple] = field(default_factory=list)  # its reference on a drawing task
     task: list[int] = field(default_factory=list)
     pen_force_n: list[float] = field(default_factory=list)  # the surface's push on the pen
+    incl_est: list[float] = field(default_factory=list)  # the MHE's inclination, rad
+    incl_conf: list[float] = field(default_factory=list)
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in self.__dict__.items() if k != "mode"}
@@ -268,6 +270,8 @@ class LockstepSim:
         tr.tip_ref.append(out.debug.tip_ref_w if out.debug else nan3)
         tr.task.append(self.pipeline.task_index)
         tr.pen_force_n.append(self.pen_force_n)
+        tr.incl_est.append(out.debug.inclination_est_rad if out.debug else math.nan)
+        tr.incl_conf.append(out.debug.inclination_conf if out.debug else math.nan)
 
 
 def _log_outputs(log: Callable[[object, int], None], out: Outputs, t_ns: int) -> None:

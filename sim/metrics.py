@@ -22,7 +22,10 @@ def tip_errors(r: RunResult) -> dict:
     curve (the task's reference polyline, point to segment, searched within 1 s of the tick)."""
     a = r.trace.arrays()
     comp = r.scenario.companion
+    # judged in the true plane (the companion may only have a prior of it)
     normals = {s.name: _normal(s.inclination_deg, s.azimuth_deg) for s in comp.surfaces}
+    normals |= {p.name: _normal(p.inclination_deg, p.azimuth_deg)
+                for p in r.scenario.profile.planes}
     modes = np.asarray(r.trace.mode)
     tasks = a["task"]
     drawing = np.isfinite(a["tip_ref"][:, 0]) & np.isin(modes, ("aerial", "terrestrial"))
@@ -56,6 +59,40 @@ def tip_errors(r: RunResult) -> dict:
             "drawing_s": len(e) / comp.tick_hz}
 
 
+def inclination(r: RunResult) -> dict:
+    """The MHE's inclination against the truth plane's, while on a surface: the estimate's
+    error at the end of the first contact, its RMS from 0.5 s after contact, and the time from
+    contact until it stays within 2 deg."""
+    a = r.trace.arrays()
+    modes = np.asarray(r.trace.mode)
+    on = np.isin(modes, ("contact", "terrestrial"))
+    if not on.any():
+        return {}
+    i0 = int(np.argmax(on))
+    i1 = i0 + int(np.argmin(on[i0:])) if not on[i0:].all() else len(on)
+    task = r.scenario.companion.mission[int(a["task"][i0])]
+    planes = {p.name: p for p in r.scenario.profile.planes}
+    plane = planes.get(task.surface)
+    if plane is None:
+        return {}
+    true = plane.inclination_deg
+    t, est = a["t"][i0:i1], np.degrees(a["incl_est"][i0:i1])
+    err = np.abs(est - true)
+    ok = np.isfinite(err)
+    if not ok.any():
+        return {"inclination_true_deg": true, "inclination_est_deg": math.nan}
+    late = ok & (t >= t[0] + 0.5)
+    bad = np.flatnonzero(~ok | (err > 2.0))
+    settle = (t[bad[-1] + 1] - t[0]) if len(bad) and bad[-1] + 1 < len(t) else (
+        0.0 if not len(bad) else math.nan)
+    last = np.flatnonzero(ok)[-1]
+    return {"inclination_true_deg": true, "inclination_est_deg": float(est[last]),
+            "inclination_err_deg": float(err[last]),
+            "inclination_rms_deg": float(np.sqrt(np.mean(err[late] ** 2))) if late.any()
+            else math.nan,
+            "inclination_settle_s": float(settle)}
+
+
 def _normal(incl_deg: float, az_deg: float) -> np.ndarray:
     g, z = math.radians(incl_deg), math.radians(az_deg)
     return np.array([math.sin(g) * math.cos(z), math.sin(g) * math.sin(z), math.cos(g)])
@@ -84,7 +121,7 @@ def compute(r: RunResult) -> dict:
     def rms(x):
         return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
 
-    return tip_errors(r) | {
+    return tip_errors(r) | inclination(r) | {
         "scenario": r.scenario.header.name,
         "seed": r.seed,
         "duration_s": dur,

@@ -13,6 +13,7 @@ from companion.control.terrestrial import TerrestrialConfig
 from companion.control.tip import TipConfig
 from companion.control.torque_ff import Px4LoopModel
 from companion.dynamics.arm_params import ArmModelConfig
+from companion.estimation.mhe.config import MheConfig
 from companion.modes.contact import ContactConfig
 
 Vec3 = tuple[float, float, float]
@@ -167,7 +168,11 @@ class SurfaceConfig:
 
     name: str = param("surface", "", desc="what tasks call it")
     point_w: Vec3 = param((0.0, 0.0, 0.0), "m", -100.0, 100.0, "a point on the surface, world")
-    inclination_deg: float = param(0.0, "deg", 0.0, 90.0, "gamma: 0 floor, 90 wall")
+    inclination_deg: float = param(0.0, "deg", 0.0, 90.0,
+                                   "gamma: 0 floor, 90 wall (a prior when not known)")
+    inclination_known: bool = param(True, "", desc="false: the inclination above is only a "
+                                    "prior; on the surface the MHE's estimate replaces it once "
+                                    "converged (issue 6)")
     azimuth_deg: float = param(0.0, "deg", -180.0, 180.0,
                                "heading of the normal's horizontal part about z_w")
 
@@ -201,6 +206,9 @@ class CompanionConfig:
     terrestrial: TerrestrialConfig = section(TerrestrialConfig, "terrestrial-mode controller")
     contact: ContactConfig = section(ContactConfig, "approach, contact detection, detach")
     tip: TipConfig = section(TipConfig, "whole-body tool-tip tracking (drawing)")
+    mhe: MheConfig = section(MheConfig, "contact-force MHE (paper IV-C)")
+    mhe_every_ticks: int = param(5, "", 1, 100, "the MHE solves every this many ticks while "
+                                 "on or near a surface; its solution is used from the next tick")
     surfaces: tuple[SurfaceConfig, ...] = items(SurfaceConfig, desc="known surfaces")
     mission: tuple[Task, ...] = items(Task, desc="the tasks to fly, in order")
     log: LogConfig = section(LogConfig, "MCAP log")

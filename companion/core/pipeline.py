@@ -20,7 +20,9 @@ from companion.control.tip import TipTracker
 from companion.control.torque_ff import TorqueFeedForward
 from companion.dynamics.arm import ArmModel
 from companion.dynamics.frames import qexp, qmul, qrotate, qrotate_inv, yaw_of
+from companion.dynamics.rolling import Surface
 from companion.estimation.ekf import Ekf
+from companion.estimation.mhe import ContactMhe, MheSolution
 from companion.estimation.thrust import ThrustModel
 from companion.modes import manager as modes
 from companion.modes.contact import ContactMonitor
@@ -71,6 +73,13 @@ class Pipeline:
         self._thrust_n = 0.0  # last tick's commanded thrust and arm force, for the force balance
         self._arm_force_w: tuple[float, float, float] = _ZERO
         self._pressing_n = 0.0  # the normal force the terrestrial controller presses with
+        # the contact-force MHE, solved in the tick every `mhe_every_ticks` near a surface; a
+        # solution is used from the next tick on (a fixed latency: runs stay reproducible)
+        self.mhe = ContactMhe(cfg.mhe, cfg.vehicle.mass_kg, g)
+        self.mhe_solution: MheSolution | None = None
+        self._mhe_next: MheSolution | None = None
+        self._mocap: list[MocapPose] = []
+        self.mhe_failures = 0
         self.tick = 0
         self.last_t_ns: int | None = None
         self.last_imu: ImuSample | None = None
@@ -101,13 +110,14 @@ class Pipeline:
         events: list[ModeEvent] = [e for e in (self.modes.request(t_ns, m.request, m.reason)
                                                for m in inputs if isinstance(m, ModeRequest))
                                    if e is not None]
+        self._run_mhe(est)
         surf = self._surface
         touch = None
         if est is not None and surf is not None:
             touch = self.contact.update(t_ns, dt, est.p_w, est.q_wb, surf.n_w, surf.point_w,
                                         self._specific_force_b(est), self.cfg.vehicle.mass_kg,
                                         self._thrust_n, self._arm_force_w, self._pressing_n,
-                                        geometry_ok=healthy)
+                                        geometry_ok=healthy and self._surface_trusted(surf))
         self._note(events, self.modes.update(
             t_ns, healthy, self.last_fcu, in_contact=touch is not None and touch.in_contact,
             thrust_exhausted=self._exhausted(t_ns), settle_s=self.cfg.contact.settle_s))
@@ -166,7 +176,8 @@ class Pipeline:
             normal_force_n=info.normal_force_n if info else nan,
             heading_rad=info.alpha_rad if info else nan,
             heading_sp_rad=info.alpha_sp_rad if info else nan,
-            thrust_shortfall_n=info.shortfall_n if info else nan)
+            thrust_shortfall_n=info.shortfall_n if info else nan,
+            **self._mhe_debug())
         return Outputs(setpoint=setpoint, joint_goals=self._joint_goals(hdr, t_m), estimate=est,
                        debug=debug, record=record, events=tuple(events))
 
@@ -271,6 +282,61 @@ class Pipeline:
                 modes.DETACH, modes.FAILSAFE_HOLD):
             return self._surface_attached
         return self.mission.surface_of() if self.mission is not None else None
+
+    # ------------------------------------------------------------------------------ the MHE
+    def _run_mhe(self, est) -> None:
+        """Near a surface: one node per mocap pose, a solve every `mhe_every_ticks`, the
+        previous tick's solution released; an estimated surface replaces its prior once the
+        MHE has converged on it. Elsewhere the MHE is reset."""
+        poses, self._mocap = self._mocap, []
+        if self._mhe_next is not None:  # last tick's solve, released now; else the last good
+            self.mhe_solution, self._mhe_next = self._mhe_next, None
+        near = self.modes.mode in (modes.APPROACH, *modes.ON_SURFACE, modes.DETACH)
+        if est is None or not near:
+            if self.mhe.buf.n:
+                self.mhe.reset()
+            self.mhe_solution = None
+            return
+        u = self.thrust.to_newtons(self.thrust.u_lagged)
+        for m in poses:
+            self.mhe.push(m.header.stamp_ns, m.p_w, est.q_wb, u, self._arm_force_w)
+        if self.tick % self.cfg.mhe_every_ticks or self.mhe.buf.n == 0:
+            return
+        try:
+            sol = self.mhe.solve()
+        except Exception:  # noqa: BLE001 -- a failed solve must never take the tick down
+            self.mhe_failures += 1
+            return
+        if not sol.ok:
+            self.mhe_failures += 1
+            return
+        self._mhe_next = sol
+        self._adopt_surface(sol)
+
+    def _adopt_surface(self, sol: MheSolution) -> None:
+        surf = self._surface_attached
+        if (surf is None or not sol.converged or self.modes.mode not in modes.ON_SURFACE
+                or self._known_inclination(surf.name)):
+            return
+        est = KnownSurface(surf.name, surf.point_w, Surface.from_normal(sol.normal_w))
+        self._surface_attached = est
+        self.mission.surfaces[surf.name] = est  # the next tasks are planned on it
+
+    def _surface_trusted(self, surf: KnownSurface) -> bool:
+        """Told, or estimated by the MHE (a prior plane says little about the gap)."""
+        return self._known_inclination(surf.name) or self.mission.surfaces[surf.name] is not \
+            self.mission.priors[surf.name]
+
+    def _known_inclination(self, name: str) -> bool:
+        return next((s.inclination_known for s in self.cfg.surfaces if s.name == name), True)
+
+    def _mhe_debug(self) -> dict:
+        sol = self.mhe_solution
+        if sol is None:
+            return {}
+        return {"inclination_est_rad": sol.inclination_rad,
+                "inclination_conf": 1.0 if sol.converged else sol.confidence,
+                "contact_force_est_n": math.sqrt(sum(f * f for f in sol.force_w))}
 
     def _exhausted(self, t_ns: int) -> bool:
         return (self._short_since is not None and
@@ -401,6 +467,7 @@ class Pipeline:
         elif isinstance(msg, MocapPose):
             if msg.body_id == self.cfg.ekf.mocap_body_id:
                 self.ekf.on_mocap(msg)
+                self._mocap.append(msg)
             else:
                 self.ignored += 1
         elif isinstance(msg, AttitudeSample):

@@ -36,6 +36,10 @@ class ContactConfig:
     approach_press_m: float = param(0.015, "m", 0.0, 0.1,
                                     "the approach reference ends this far beyond the surface, "
                                     "so the controller presses the wheels on")
+    approach_search_m: float = param(0.06, "m", 0.0, 0.5,
+                                     "on a surface of unknown inclination the approach goes on "
+                                     "this much further (the prior plane may be off the true "
+                                     "one there)")
     approach_timeout_s: float = param(2.0, "s", 0.1, 30.0,
                                       "after the approach reference has stopped, give up this "
                                       "long without contact")
@@ -113,12 +117,15 @@ class ContactMonitor:
             self._f = [f + k * (r - f) for f, r in zip(self._f, raw, strict=True)]
         self.push_n = sum(self._f[i] * n_w[i] for i in range(3))
         self.gap_m = rim_gap_m(p_w, q_wb, n_w, point_w, self.radius_m, self.half_track_m)
+        if not geometry_ok:  # only the force balance can tell
+            self.gap_m = math.nan
         if self.in_contact:
             agree = (self.gap_m <= c.gap_off_m or not geometry_ok) and self.push_n >= max(
                 c.force_off_n, c.lost_push_frac * pressing_n)
             hold = c.lost_s
         else:
-            agree = not (self.gap_m <= c.gap_on_m and self.push_n >= c.force_on_n)
+            agree = not ((self.gap_m <= c.gap_on_m or not geometry_ok)
+                         and self.push_n >= c.force_on_n)
             hold = c.confirm_s
         if agree:
             self._since = None

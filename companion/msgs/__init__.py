@@ -148,6 +148,9 @@ class ControlDebug:
     heading_rad: float = NAN  # terrestrial: heading on the surface (alpha), rad
     heading_sp_rad: float = NAN  # terrestrial: its setpoint (eq. 17), rad
     thrust_shortfall_n: float = NAN  # terrestrial: x_r force it could not produce, N
+    inclination_est_rad: float = NAN  # the MHE's surface inclination (NaN: no solution), rad
+    inclination_conf: float = NAN  # its confidence, 0..1 (1 once converged)
+    contact_force_est_n: float = NAN  # |F| of the MHE's contact force, N
 
 
 @_msg

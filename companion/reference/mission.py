@@ -147,6 +147,8 @@ class Mission:
         self.cfg = cfg
         self.tasks = cfg.mission
         self.surfaces = {s.name: KnownSurface.from_config(s) for s in cfg.surfaces}
+        self.known = {s.name: s.inclination_known for s in cfg.surfaces}
+        self.priors = dict(self.surfaces)  # as configured (for an unknown one: the prior)
         problems = []
         attached = False
         self.on_surface: list[bool] = []  # is the vehicle on a surface during task i
@@ -250,9 +252,10 @@ class Mission:
             standoff = _add(touch, n, cc.standoff_m)
             if math.dist(p, standoff) > 1e-3:
                 add(_Line(p, standoff, vmax, amax), y)
-            add(_Line(standoff, _add(touch, n, -cc.approach_press_m), cc.approach_speed_mps,
-                      amax), y)
-            p = _add(touch, n, -cc.approach_press_m)
+            press = cc.approach_press_m + (0.0 if self.known[task.surface]
+                                           else cc.approach_search_m)
+            add(_Line(standoff, _add(touch, n, -press), cc.approach_speed_mps, amax), y)
+            p = _add(touch, n, -press)
         elif task.kind == "detach":
             n = surf.n_w
             away = _add(p, n, cc.standoff_m)
