@@ -60,9 +60,10 @@ def tip_errors(r: RunResult) -> dict:
 
 
 def inclination(r: RunResult) -> dict:
-    """The MHE's inclination against the truth plane's, while on a surface: the estimate's
-    error at the end of the first contact, its RMS from 0.5 s after contact, and the time from
-    contact until it stays within 2 deg."""
+    """The MHE's inclination against the truth plane's, on the first contact: the estimate as
+    the vehicle starts rolling (what a surface of unknown inclination is planned on), the RMS
+    of the running estimate from 0.5 s after contact (rolling, the pen's and wheels' friction
+    included), and the time from contact until it first comes within 2 deg."""
     a = r.trace.arrays()
     modes = np.asarray(r.trace.mode)
     on = np.isin(modes, ("contact", "terrestrial"))
@@ -82,15 +83,16 @@ def inclination(r: RunResult) -> dict:
     if not ok.any():
         return {"inclination_true_deg": true, "inclination_est_deg": math.nan}
     late = ok & (t >= t[0] + 0.5)
-    bad = np.flatnonzero(~ok | (err > 2.0))
-    settle = (t[bad[-1] + 1] - t[0]) if len(bad) and bad[-1] + 1 < len(t) else (
-        0.0 if not len(bad) else math.nan)
-    last = np.flatnonzero(ok)[-1]
-    return {"inclination_true_deg": true, "inclination_est_deg": float(est[last]),
-            "inclination_err_deg": float(err[last]),
+    good = np.flatnonzero(ok & (err <= 2.0))
+    settle = float(t[good[0]] - t[0]) if len(good) else math.nan
+    # the estimate as the surface was settled on (what an unknown surface's plan takes)
+    roll = np.flatnonzero(modes[i0:i1] == "terrestrial")
+    at = roll[0] if len(roll) and np.isfinite(est[roll[0]]) else np.flatnonzero(ok)[-1]
+    return {"inclination_true_deg": true, "inclination_est_deg": float(est[at]),
+            "inclination_err_deg": float(err[at]),
             "inclination_rms_deg": float(np.sqrt(np.mean(err[late] ** 2))) if late.any()
             else math.nan,
-            "inclination_settle_s": float(settle)}
+            "inclination_settle_s": settle}
 
 
 def _normal(incl_deg: float, az_deg: float) -> np.ndarray:

@@ -112,7 +112,7 @@ class TerrestrialConfig:
                                           "limit of the heading setpoint's rate (the normal "
                                           "force a heading needs on a slope follows it: PX4 "
                                           "must pitch in time)")
-    heading_band_deg: float = param(30.0, "deg", 0.0, 90.0,
+    heading_band_deg: float = param(40.0, "deg", 0.0, 90.0,
                                     "on a slope, the heading setpoint stays within this of "
                                     "uphill or downhill (a sideways heading hangs the weight "
                                     "on the side friction); 90 = no limit")
@@ -251,6 +251,25 @@ def solve_thrust_pitch(a0: float, n0: float, mu_s: float, f_req: float, u18: flo
                          abs(need) - abs(fx))
 
 
+def feasible_heading_rad(c: TerrestrialConfig, gamma: float, m: float, g: float,
+                         u_max: float, f_n_arm: float = 0.0) -> float:
+    """The widest heading from uphill (up to `heading_band_deg`) whose standstill needs stay
+    within `band_thrust_frac` of the thrust cap `u_max`: the weight's x_r part against the
+    thrust, its sideways part against the side friction (eq. 12), plus a reserve for rolling
+    friction and the pen (`band_reserve_n`). `f_n_arm`: the arm's force along the normal."""
+    budget = c.band_thrust_frac * u_max
+    step = math.radians(1.0)
+    a = math.radians(c.heading_band_deg)
+    while a > 0.0:
+        f_x = m * g * math.cos(a) * math.sin(gamma) + c.band_reserve_n
+        f_n = max(c.min_normal_force_n, m * g * math.sin(a) * math.sin(gamma)
+                  / (c.mu_static * c.lateral_friction_use)) + c.band_reserve_n
+        if math.hypot(f_x, m * g * math.cos(gamma) - f_n_arm - f_n) <= budget:
+            return a
+        a -= step
+    return 0.0
+
+
 class TerrestrialController:
     def __init__(self, cfg: TerrestrialConfig, vehicle: VehicleModel):
         self.cfg = cfg
@@ -271,23 +290,7 @@ class TerrestrialController:
 
     def _feasible_band(self, gamma: float, m: float, g: float, arm_force_w: Vec3,
                        n: Vec3) -> float:
-        """The widest heading from uphill (up to `heading_band_deg`) whose standstill needs
-        stay within `band_thrust_frac` of the thrust cap: the weight's x_r part against the
-        thrust, its sideways part against the side friction (eq. 12), plus a reserve for
-        rolling friction and the pen (`band_reserve_n`)."""
-        c = self.cfg
-        f_n_arm = _dot(arm_force_w, n)
-        budget = c.band_thrust_frac * self.u_max
-        step = math.radians(1.0)
-        a = math.radians(c.heading_band_deg)
-        while a > 0.0:
-            f_x = m * g * math.cos(a) * math.sin(gamma) + c.band_reserve_n
-            f_n = max(c.min_normal_force_n, m * g * math.sin(a) * math.sin(gamma)
-                      / (c.mu_static * c.lateral_friction_use)) + c.band_reserve_n
-            if math.hypot(f_x, m * g * math.cos(gamma) - f_n_arm - f_n) <= budget:
-                return a
-            a -= step
-        return 0.0
+        return feasible_heading_rad(self.cfg, gamma, m, g, self.u_max, _dot(arm_force_w, n))
 
     def update(self, dt: float, p_w: Vec3, v_w: Vec3, q_wb: Quat, ref: RefSample,
                surface: Surface, arm_force_w: Vec3 = (0.0, 0.0, 0.0),

@@ -46,6 +46,10 @@ class TipConfig:
     pen_down_s: float = param(0.4, "s", 0.0, 5.0,
                                "a drawing starts by holding still this long while the arm puts "
                                "the pen on the figure's start (not scored as drawing)")
+    heading_margin_deg: float = param(3.0, "deg", 0.0, 45.0,
+                                      "the lens keeps its heading this far inside the band "
+                                      "the terrestrial controller may steer in (room to "
+                                      "correct)")
     arm_across_m: float = param(0.07, "m", 0.0, 0.3,
                                 "a stroke on a surface at most twice this wide is rolled "
                                 "straight, the arm drawing its width across the body (the arm "

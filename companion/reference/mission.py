@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 from companion.config.params import CompanionConfig, SurfaceConfig, Task
 from companion.config.schema import ConfigError
+from companion.control.terrestrial import feasible_heading_rad
 from companion.dynamics.rolling import Surface
 from companion.reference.trajectory import RefSample, _Circle, _Hold, _Line
 
@@ -317,8 +318,15 @@ class Mission:
                                "on the surface: lines wider than the arm reaches across "
                                f"(2 x tip.arm_across_m = {2 * tc.arm_across_m:.2f} m) cannot "
                                "be rolled"])
-        return tip, _Lens(tip, task.center_w, surf, task.radius_m,
-                          math.radians(tc.max_heading_deg), tuple(r_wh * x for x in n))
+        # the lens' heading: what the thrust and side friction allow on this surface (as the
+        # controller's band), less a margin for steering
+        vm, tr = self.cfg.vehicle, self.cfg.terrestrial
+        band = feasible_heading_rad(tr, surf.surface.gamma_rad, vm.mass_kg, vm.gravity_mps2,
+                                    tr.thrust_limit_frac * vm.max_thrust_n)
+        heading = min(math.radians(tc.max_heading_deg),
+                      max(0.0, band - math.radians(tc.heading_margin_deg)))
+        return tip, _Lens(tip, task.center_w, surf, task.radius_m, heading,
+                          tuple(r_wh * x for x in n))
 
     def stroke_start_w(self, i: int) -> Vec3 | None:
         """The point on the surface under the vehicle where drawing task i starts (an attach
