@@ -60,10 +60,11 @@ def tip_errors(r: RunResult) -> dict:
 
 
 def inclination(r: RunResult) -> dict:
-    """The MHE's inclination against the truth plane's, on the first contact: the estimate as
-    the vehicle starts rolling (what a surface of unknown inclination is planned on), the RMS
-    of the running estimate from 0.5 s after contact (rolling, the pen's and wheels' friction
-    included), and the time from contact until it first comes within 2 deg."""
+    """The MHE's inclination against the truth plane's, on the first contact: the error (RMS
+    of the running estimate from 0.5 s after contact to leaving, rolling and the pen's and
+    wheels' friction included), the estimate as the vehicle starts rolling and its error (what
+    a surface of unknown inclination is planned on), and the time from contact until it first
+    comes within 2 deg."""
     a = r.trace.arrays()
     modes = np.asarray(r.trace.mode)
     on = np.isin(modes, ("contact", "terrestrial"))
@@ -87,11 +88,12 @@ def inclination(r: RunResult) -> dict:
     settle = float(t[good[0]] - t[0]) if len(good) else math.nan
     # the estimate as the surface was settled on (what an unknown surface's plan takes)
     roll = np.flatnonzero(modes[i0:i1] == "terrestrial")
-    at = roll[0] if len(roll) and np.isfinite(est[roll[0]]) else np.flatnonzero(ok)[-1]
+    at = roll[0] - 1 if len(roll) and roll[0] > 0 and np.isfinite(est[roll[0] - 1]) else (
+        np.flatnonzero(ok)[-1])
+    rms = float(np.sqrt(np.mean(err[late] ** 2))) if late.any() else math.nan
     return {"inclination_true_deg": true, "inclination_est_deg": float(est[at]),
-            "inclination_err_deg": float(err[at]),
-            "inclination_rms_deg": float(np.sqrt(np.mean(err[late] ** 2))) if late.any()
-            else math.nan,
+            "inclination_err_deg": rms, "inclination_rms_deg": rms,
+            "inclination_adopted_err_deg": float(err[at]),
             "inclination_settle_s": settle}
 
 

@@ -314,13 +314,13 @@ class Pipeline:
         self._adopt_surface(sol)
 
     def _adopt_surface(self, sol: MheSolution) -> None:
-        """Once per surface, while still on it after contact (settling): rolling adds the
-        pen's friction and the wheels' to the force, which tilt its direction by degrees at
-        ~10 N of pressing; a plane is a plane, so it is estimated still and then kept."""
+        """While settling on it after contact (the MHE's normal averages over the settle):
+        rolling adds the pen's friction and the wheels' to the force, which tilt its direction
+        by degrees at ~10 N of pressing; a plane is a plane, so it is estimated still, and the
+        last estimate before rolling is kept."""
         surf = self._surface_attached
         if (surf is None or not sol.converged or self.modes.mode != modes.CONTACT
-                or self._known_inclination(surf.name)
-                or self.mission.surfaces[surf.name] is not self.mission.priors[surf.name]):
+                or self._known_inclination(surf.name)):
             return
         est = KnownSurface(surf.name, surf.point_w, Surface.from_normal(sol.normal_w))
         self._surface_attached = est

@@ -55,3 +55,24 @@ def test_mocap_occluded_while_attached_presses_in_place_then_leaves():
     moved = max(math.dist(r.trace.p_true[i], r.trace.p_true[i0]) for i in range(i0, i1))
     assert moved < 0.03  # the wheels' friction held it
     assert r.trace.mode[-1] == "failsafe_hold" and r.trace.p_true[-1][2] > 0.5
+
+
+def test_mhe_estimates_a_slope_it_is_not_told_and_the_circle_is_drawn_on_it():
+    r, m = _run("circle-incline-60", 0)
+    assert not m["failsafe_hold"]
+    assert m["inclination_err_deg"] < 2.0 and m["inclination_settle_s"] < 0.5  # drawing: pen friction
+    assert m["inclination_adopted_err_deg"] < 1.0
+    assert m["strokes_drawn"] == 1 and m["tip_error_max_m"] < 0.022  # the paper's bound
+
+
+def test_mhe_in_the_loop_on_a_known_slope():
+    _, m = _run("slope-roll-30", 0)
+    assert m["inclination_err_deg"] < 1.0 and m["inclination_settle_s"] < 0.5
+    assert m["surface_track_error_max_m"] < 0.03 and not m["failsafe_hold"]
+
+
+def test_letters_every_stroke_drawn_with_clean_switches():
+    r, m = _run("letters-icral", 0)
+    assert m["strokes_drawn"] == m["strokes_planned"] == 10
+    assert not any(e.mode.startswith("failsafe") for e in r.events)
+    assert m["tip_error_avg_m"] < 0.006
