@@ -21,6 +21,7 @@ PAPER = {
     "circle-incline-30": {"tip_error_max_m": 0.013, "inclination_est_deg": 31.37},
 }
 KEYS = ("tip_error_avg_m", "tip_error_max_m", "track_error_avg_m", "track_error_max_m")
+INCL_KEYS = ("inclination_est_deg", "inclination_err_deg", "inclination_settle_s")
 
 
 def paper_table(seeds: int, scenarios: list[str] | None = None) -> dict:
@@ -35,6 +36,11 @@ def paper_table(seeds: int, scenarios: list[str] | None = None) -> dict:
             vals = [r[key] for r in runs if key in r and math.isfinite(r[key])]
             if vals and (key.startswith("tip") or key in PAPER.get(name, {})):
                 row[key] = {"mean": sum(vals) / len(vals), "worst": max(vals)}
+        for key in INCL_KEYS:
+            vals = [r[key] for r in runs if key in r and math.isfinite(r[key])]
+            if vals and name.startswith("circle-incline"):
+                row[key] = {"mean": sum(vals) / len(vals), "worst": max(vals)}
+        row["failsafes"] = sum(1 for r in runs if r.get("failsafe_hold"))
         table[name] = row
     return table
 
@@ -49,6 +55,12 @@ def format_table(table: dict) -> str:
             p = f"{paper * 100:8.2f}" if paper is not None else "       --"
             lines.append(f"{name:24s} {key[:-2]:18s} {row[key]['mean'] * 100:8.2f} "
                          f"{row[key]['worst'] * 100:8.2f} {p}  cm")
+        for key in INCL_KEYS:
+            if key in row:
+                paper = row["paper"].get(key)
+                p = f"{paper:8.2f}" if paper is not None else "       --"
+                lines.append(f"{name:24s} {key:18s} {row[key]['mean']:8.2f} "
+                             f"{row[key]['worst']:8.2f} {p}")
     lines.append(f"({next(iter(table.values()))['seeds'] if table else 0} seeds; paper: the "
-                 "real robot)")
+                 "real robot; errors in cm, inclinations in deg, settle in s)")
     return "\n".join(lines)

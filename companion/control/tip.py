@@ -98,6 +98,12 @@ class TipTracker:
         p_b = qrotate_inv(q_pred, target)
         q0 = self.q if self.q is not None else np.asarray(q_now, dtype=float)
         res = self.model.ik_tip_b(p_b, q0=q0, tol_m=2e-6, max_iter=12, restarts=0)
+        if not res.reached and res.error_m > 1e-3:
+            # the warm start can sit in a joint limit of the redundant chain: try the seeds,
+            # and keep the better unless it swings the arm far (a jump the servos would chase)
+            alt = self.model.ik_tip_b(p_b, q0=q0, tol_m=2e-6, max_iter=40, restarts=8)
+            if alt.error_m < 0.5 * res.error_m:
+                res = alt
         if not res.reached:
             self.out_of_reach += 1
         self.q = np.asarray(res.q, dtype=float)
