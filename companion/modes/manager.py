@@ -15,6 +15,7 @@ asks, and returns the mode and, on every change, a `ModeEvent` with its reason.
     CONTACT, TERRESTRIAL --estimator unhealthy--> FAILSAFE_ATTACHED --healthy 1 s--> FAILSAFE_HOLD
     APPROACH, DETACH --estimator unhealthy--> FAILSAFE
     any --"land" requested--> LANDING (final: PX4 flies the descent)
+    flying or on a surface --"hold" requested (the ground)--> FAILSAFE_HOLD
 
 FAILSAFE_HOLD is the safe state off a surface: the aerial controller holds a point clear of it,
 the mission is abandoned, and only a land request (or PX4's pilot) ends it. FAILSAFE_ATTACHED
@@ -58,6 +59,9 @@ class ModeManager:
         m = self.mode
         if request == "land" and m != LANDING:
             return self._go(t_ns, LANDING, reason or "landing requested")
+        if request == "hold" and (m in FLYING or m in ON_SURFACE) and m != FAILSAFE_HOLD:
+            return self._go(t_ns, FAILSAFE_HOLD, reason or "hold requested: holding in the "
+                            "air clear of any surface, mission abandoned")
         if request == "attach" and m == AERIAL:
             return self._go(t_ns, APPROACH, reason or "attach: approaching the surface")
         if request == "attach_failed" and m == APPROACH:

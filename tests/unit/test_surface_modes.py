@@ -150,3 +150,10 @@ def test_drawing_on_the_wall_keeps_the_heading_and_leaves_the_rest_to_the_arm():
         worst = max(worst, abs(tip[1] - s.ref.p_w[1]))
         t += 0.02
     assert 0.05 < worst < 0.1  # the arm's share: inside its reach across the body
+
+
+def test_a_hold_request_from_the_ground_leaves_the_surface_and_holds():
+    m = _manager_in(modes.TERRESTRIAL)
+    ev = m.request(30 * S, "hold", "")
+    assert ev.mode == modes.FAILSAFE_HOLD and "hold requested" in ev.reason
+    assert m.request(31 * S, "hold") is None
