@@ -26,6 +26,9 @@ from companion.config.schema import config, param
 from companion.dynamics.arm import ArmModel
 from companion.dynamics.frames import Quat, Vec3, qexp, qmul, qrotate_inv
 
+MAX_RESEED_SWING_RAD = 0.4  # a reseeded IK solution further than this would swing the arm (and
+# its reaction would shake the vehicle off the surface): not taken
+
 
 @config
 class TipConfig:
@@ -102,7 +105,8 @@ class TipTracker:
             # the warm start can sit in a joint limit of the redundant chain: try the seeds,
             # and keep the better unless it swings the arm far (a jump the servos would chase)
             alt = self.model.ik_tip_b(p_b, q0=q0, tol_m=2e-6, max_iter=40, restarts=8)
-            if alt.error_m < 0.5 * res.error_m:
+            swing = float(np.max(np.abs(np.asarray(alt.q) - np.asarray(q0))))
+            if alt.error_m < 0.5 * res.error_m and swing < MAX_RESEED_SWING_RAD:
                 res = alt
         if not res.reached:
             self.out_of_reach += 1

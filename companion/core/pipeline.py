@@ -116,7 +116,10 @@ class Pipeline:
         if est is not None and surf is not None:
             touch = self.contact.update(t_ns, dt, est.p_w, est.q_wb, surf.n_w, surf.point_w,
                                         self._specific_force_b(est), self.cfg.vehicle.mass_kg,
-                                        self._thrust_n, self._arm_force_w, self._pressing_n,
+                                        self._thrust_n, self._arm_force_w,
+                                        # settling, the push lags the pitch into the plan
+                                        self._pressing_n if self.modes.mode == modes.TERRESTRIAL
+                                        else 0.0,
                                         geometry_ok=healthy and self._surface_trusted(surf))
         self._note(events, self.modes.update(
             t_ns, healthy, self.last_fcu, in_contact=touch is not None and touch.in_contact,
