@@ -4,7 +4,9 @@ It is handed the time and the messages that arrived since the last tick and retu
 It never reads a clock, a socket or a file, never awaits, and draws no random numbers, so the
 live service, the lockstep simulator and the log replay all drive exactly the same code.
 Order inside a tick: estimator (predict on each IMU sample, update on mocap, in arrival order)
--> thrust model -> mode manager -> reference -> active controller -> outputs.
+-> contact-force MHE (near a surface) -> contact monitor -> mode manager -> mission (tasks
+planned as they start) -> reference -> arm wrench and tip tracking -> active controller (aerial
+or terrestrial) -> thrust model -> outputs.
 """
 
 from __future__ import annotations
