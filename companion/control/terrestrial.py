@@ -288,10 +288,6 @@ class TerrestrialController:
         self.saturated = False
         self.a_cmd_w: Vec3 = (0.0, 0.0, 0.0)
 
-    def _feasible_band(self, gamma: float, m: float, g: float, arm_force_w: Vec3,
-                       n: Vec3) -> float:
-        return feasible_heading_rad(self.cfg, gamma, m, g, self.u_max, _dot(arm_force_w, n))
-
     def update(self, dt: float, p_w: Vec3, v_w: Vec3, q_wb: Quat, ref: RefSample,
                surface: Surface, arm_force_w: Vec3 = (0.0, 0.0, 0.0),
                arm_torque_b: Vec3 = (0.0, 0.0, 0.0), mass_kg: float = 2.22,
@@ -365,7 +361,7 @@ class TerrestrialController:
             goal = _wrap(goal + math.pi)
         if gamma > math.radians(5.0) and c.heading_band_deg < 90.0:
             centre = 0.0 if abs(self.alpha_sp) <= 0.5 * math.pi else math.pi
-            half = self._feasible_band(gamma, m, g, arm_force_w, n)
+            half = feasible_heading_rad(c, gamma, m, g, self.u_max, _dot(arm_force_w, n))
             goal = _wrap(centre + max(-half, min(half, _wrap(goal - centre))))
         lim = c.max_heading_rate_radps * dt
         self.alpha_sp = _wrap(self.alpha_sp + max(-lim, min(lim, _wrap(goal - self.alpha_sp))))

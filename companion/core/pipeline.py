@@ -66,8 +66,7 @@ class Pipeline:
         tc = cfg.terrestrial
         self.contact = ContactMonitor(cfg.contact, tc.wheel_radius_m, tc.half_track_m)
         self.modes = modes.ModeManager(cfg.require_offboard)
-        Mission(cfg)  # a mission that names an unknown surface is refused here, at start
-        self.mission: Mission | None = None
+        self.mission = Mission(cfg)  # one naming an unknown surface is refused here, at start
         self.mission_t0_ns: int | None = None
         self._surface_attached: KnownSurface | None = None
         self._entered: ModeEvent | None = None  # the last mode change
@@ -130,11 +129,10 @@ class Pipeline:
             return Outputs(setpoint=None, joint_goals=self._joint_goals(hdr, t_m), estimate=est,
                            debug=None, record=record, events=tuple(events))
         if self.modes.mode == modes.AERIAL:
-            task = self.mission.task if self.mission is not None else None
+            task = self.mission.task
             if task is None or not task.tip:  # free flight only: a pen pushes back
                 self._learn_thrust(imu, est.bias_accel_b[2])
-            if self.mission is None:  # the mission starts where the estimator finds us
-                self.mission = Mission(self.cfg)
+            if self.mission_t0_ns is None:  # the mission starts where the estimator finds us
                 self.mission_t0_ns = t_ns
                 t_m = 0.0
                 self._next_task(t_m, est.p_w, events)
@@ -223,7 +221,7 @@ class Pipeline:
     def _sequence(self, t_ns: int, t_m: float, est, events: list[ModeEvent]):
         """Advance the mission on its tasks' ends: time, or the contact the modes report."""
         m = self.mission
-        if m is None:
+        if self.mission_t0_ns is None:
             return None
         mode = self.modes.mode
         if mode == modes.FAILSAFE_HOLD:
@@ -253,7 +251,8 @@ class Pipeline:
             # is not yet (or no longer) flying our setpoints
             if self._hold is None:
                 self._hold = RefSample(est.p_w, _ZERO, _ZERO,
-                                       self.ref_yaw if self.mission else yaw_of(est.q_wb), -1)
+                                       self.ref_yaw if self.mission_t0_ns is not None
+                                       else yaw_of(est.q_wb), -1)
             self.aerial.reset()
             self.torque_ff.reset()
             return self._hold, None
@@ -286,7 +285,7 @@ class Pipeline:
         if self.modes.mode in modes.ON_SURFACE or self.modes.mode in (
                 modes.DETACH, modes.FAILSAFE_HOLD):
             return self._surface_attached
-        return self.mission.surface_of() if self.mission is not None else None
+        return self.mission.surface_of()
 
     # ------------------------------------------------------------------------------ the MHE
     def _run_mhe(self, est) -> None:
@@ -454,12 +453,12 @@ class Pipeline:
 
     @property
     def task_index(self) -> int:
-        return self.mission.index if self.mission is not None else -1
+        return self.mission.index
 
     @property
     def mission_done(self) -> bool:
-        m = self.mission
-        return m is not None and (m.done or self.modes.mode == modes.FAILSAFE_HOLD)
+        return self.mission_t0_ns is not None and (
+            self.mission.done or self.modes.mode == modes.FAILSAFE_HOLD)
 
     # ------------------------------------------------------------------------------ inputs
     def _learn_thrust(self, imu: list[ImuSample], bias_z: float) -> None:

@@ -29,7 +29,7 @@ from companion.config.params import CompanionConfig, SurfaceConfig, Task
 from companion.config.schema import ConfigError
 from companion.control.terrestrial import feasible_heading_rad
 from companion.dynamics.rolling import Surface
-from companion.reference.trajectory import RefSample, _Circle, _Hold, _Line
+from companion.reference.trajectory import RefSample, _Circle, _Hold, _Line, flight_segments
 
 Vec3 = tuple[float, float, float]
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
@@ -265,15 +265,10 @@ class Mission:
         elif task.tip:
             self._plan_tip(task, p, surf, vmax, amax, add)
             p = self._segs[-1][1].at(self._segs[-1][1].duration)[0]
-        elif task.kind == "circle":
-            seg = _Circle(task.center_w, task.radius_m, task.axis_w, task.turns, vmax, amax)
-            if math.dist(p, seg.start) > 1e-3:
-                add(_Line(p, seg.start, lim.max_speed_mps, amax))
-            add(seg)
-            p = seg.at(seg.duration)[0]
-        elif task.kind == "goto" or math.dist(p, task.target_w) > 1e-3:
-            add(_Line(p, task.target_w, vmax, amax))
-            p = task.target_w
+        else:
+            segs, p = flight_segments(task, p, lim)
+            for seg in segs:
+                add(seg)
         if task.duration_s > 0:
             add(_Hold(p, task.duration_s), self._segs[-1][2] if self._segs else yaw)
         if not self._segs:

@@ -114,25 +114,30 @@ def _far(a: Vec3, b: Vec3, tol: float = 1e-3) -> bool:
     return math.dist(a, b) > tol
 
 
+def flight_segments(task: Task, p: Vec3, limits: ReferenceConfig) -> tuple[list, Vec3]:
+    """The free-flight motion of one task from `p` (a circle, with a line to its start; or a
+    line to `target_w`), and where it ends. A task's hold (`duration_s`) is its caller's."""
+    vmax = min(task.speed_mps or limits.max_speed_mps, limits.max_speed_mps)
+    amax = limits.max_accel_mps2
+    if task.kind == "circle":
+        seg = _Circle(task.center_w, task.radius_m, task.axis_w, task.turns, vmax, amax)
+        lead = [_Line(p, seg.start, limits.max_speed_mps, amax)] if _far(p, seg.start) else []
+        return [*lead, seg], seg.at(seg.duration)[0]
+    if task.kind == "goto" or _far(p, task.target_w):
+        return [_Line(p, task.target_w, vmax, amax)], task.target_w
+    return [], p
+
+
 class Trajectory:
     def __init__(self, tasks: tuple[Task, ...], limits: ReferenceConfig, start_w: Vec3):
         self._segs: list[tuple[float, object, float, int]] = []  # (t0, segment, yaw, task)
         self.t_end = 0.0
         p = start_w
         for i, task in enumerate(tasks):
-            vmax = task.speed_mps or limits.max_speed_mps
-            vmax = min(vmax, limits.max_speed_mps)
-            amax = limits.max_accel_mps2
             yaw = math.radians(task.yaw_deg)
-            if task.kind == "circle":
-                seg = _Circle(task.center_w, task.radius_m, task.axis_w, task.turns, vmax, amax)
-                if _far(p, seg.start):
-                    self._add(_Line(p, seg.start, limits.max_speed_mps, amax), yaw, i)
+            segs, p = flight_segments(task, p, limits)
+            for seg in segs:
                 self._add(seg, yaw, i)
-                p = seg.at(seg.duration)[0]
-            elif task.kind == "goto" or _far(p, task.target_w):
-                self._add(_Line(p, task.target_w, vmax, amax), yaw, i)
-                p = task.target_w
             if task.duration_s > 0:
                 self._add(_Hold(p, task.duration_s), yaw, i)
         if not self._segs:
