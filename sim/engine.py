@@ -55,6 +55,7 @@ class Trace:
     pen_force_n: list[float] = field(default_factory=list)  # the surface's push on the pen
     incl_est: list[float] = field(default_factory=list)  # the MHE's inclination, rad
     incl_conf: list[float] = field(default_factory=list)
+    arm_speed: list[float] = field(default_factory=list)  # fastest joint, truth, rad/s
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in self.__dict__.items() if k != "mode"}
@@ -93,7 +94,7 @@ class LockstepSim:
         self.arm = SimArm(comp.arm, prof.arm, r_arm, g, q0=comp.arm_control.start_q_rad,
                           vehicle_com_b=self.truth.com_b)
         self.arm.attach_payload(comp.arm.payload_kg)  # what the gripper holds at start
-        self.objects = [Grasp(o) for o in prof.objects]
+        self.objects = [Grasp(o, prof.planes, g) for o in prof.objects]
         self.contact = Contact.from_profile(prof, self.truth, r_contact)  # wheels on the planes
         ac = comp.arm_control
         self._grip_open, self._grip_closed = ac.gripper_open, ac.gripper_closed
@@ -272,6 +273,7 @@ class LockstepSim:
         tr.pen_force_n.append(self.pen_force_n)
         tr.incl_est.append(out.debug.inclination_est_rad if out.debug else math.nan)
         tr.incl_conf.append(out.debug.inclination_conf if out.debug else math.nan)
+        tr.arm_speed.append(max(abs(x) for x in self.arm.qd))
 
 
 def _log_outputs(log: Callable[[object, int], None], out: Outputs, t_ns: int) -> None:

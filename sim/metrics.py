@@ -14,6 +14,7 @@ import numpy as np
 
 from companion.dynamics.frames import qangle
 from sim.engine import RunResult
+from sim.world import on_plane
 
 
 def tip_errors(r: RunResult) -> dict:
@@ -97,6 +98,51 @@ def inclination(r: RunResult) -> dict:
             "inclination_settle_s": settle}
 
 
+# the modes in which a controller flies the mission's reference (not waiting, not a failsafe)
+MISSION_MODES = ("aerial", "approach", "contact", "terrestrial", "detach")
+ARM_MOVING_RADPS = 0.05  # a joint faster than this: the arm is moving
+
+
+def mission_errors(r: RunResult) -> dict:
+    """The paper's track error of a whole mission (V-A): the true body origin against its
+    reference on every tick from `metrics_from_s` on in which a controller flies the mission,
+    in the air and on surfaces alike (the approach, the settle on contact and the detach
+    included), and the same over the ticks in which the arm moves. Only for scenarios that
+    attach to a surface or grasp an object (elsewhere track_error_* says it all)."""
+    sc = r.scenario
+    if not (r.objects or any(t.kind == "attach" for t in sc.companion.mission)):
+        return {}
+    a = r.trace.arrays()
+    modes = np.asarray(r.trace.mode)
+    sel = (a["t"] >= sc.header.metrics_from_s) & np.isin(modes, MISSION_MODES)
+    err = np.linalg.norm(a["p_true"] - a["p_ref"], axis=1)
+    out = {}
+    if sel.any():
+        out |= {"mission_track_error_avg_m": float(err[sel].mean()),
+                "mission_track_error_max_m": float(err[sel].max())}
+    moving = sel & (a["arm_speed"] > ARM_MOVING_RADPS)
+    if moving.any():
+        out |= {"arm_moving_track_error_avg_m": float(err[moving].mean()),
+                "arm_moving_s": float(moving.sum() / sc.companion.tick_hz)}
+    return out
+
+
+def objects(r: RunResult) -> dict:
+    """Where each object ended, and for those the scenario wants placed (`place_on`), whether
+    it rests inside that plane's face: `object_on_box`."""
+    planes = {p.name: p for p in r.scenario.profile.planes}
+    out = {"objects": {o.spec.name: {"grasped": o.grasped_at_s is not None,
+                                     "held_at_end": o.held,
+                                     "state": o.state, "support": o.support,
+                                     "p_w_final": [round(x, 4) for x in o.p_w]}
+                       for o in r.objects}}
+    placed = [o for o in r.objects if o.spec.place_on]
+    if placed:
+        out["object_on_box"] = all(o.spec.place_on in planes
+                                   and on_plane(o, planes[o.spec.place_on]) for o in placed)
+    return out
+
+
 def _normal(incl_deg: float, az_deg: float) -> np.ndarray:
     g, z = math.radians(incl_deg), math.radians(az_deg)
     return np.array([math.sin(g) * math.cos(z), math.sin(g) * math.sin(z), math.cos(g)])
@@ -125,7 +171,7 @@ def compute(r: RunResult) -> dict:
     def rms(x):
         return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
 
-    return tip_errors(r) | inclination(r) | {
+    return tip_errors(r) | inclination(r) | mission_errors(r) | objects(r) | {
         "scenario": r.scenario.header.name,
         "seed": r.seed,
         "duration_s": dur,
@@ -149,8 +195,4 @@ def compute(r: RunResult) -> dict:
         "sim_rtf": dur / r.wall_s,
         "profile_modified": r.scenario.profile_modified,
         "counters": r.counters,
-        "objects": {o.spec.name: {"grasped": o.grasped_at_s is not None,
-                                  "held_at_end": o.held,
-                                  "p_w_final": [round(x, 4) for x in o.p_w]}
-                    for o in r.objects},
     }

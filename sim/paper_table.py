@@ -16,11 +16,15 @@ PAPER = {
     "circle-aerial-90": {"tip_error_avg_m": 0.0086, "tip_error_max_m": 0.0124},
     "circle-terrestrial-90": {"tip_error_avg_m": 0.0039, "tip_error_max_m": 0.0052},
     "letters-icral": {"tip_error_avg_m": 0.00831},
-    "grasp-carry-place": {"track_error_avg_m": 0.0225, "track_error_max_m": 0.0652},
+    "grasp-carry-place": {"mission_track_error_avg_m": 0.0225,
+                          "mission_track_error_max_m": 0.0652,
+                          "arm_moving_track_error_avg_m": 0.0284},
     "circle-incline-60": {"tip_error_max_m": 0.022, "inclination_est_deg": 57.72},
     "circle-incline-30": {"tip_error_max_m": 0.013, "inclination_est_deg": 31.37},
 }
-KEYS = ("tip_error_avg_m", "tip_error_max_m", "track_error_avg_m", "track_error_max_m")
+KEYS = ("tip_error_avg_m", "tip_error_max_m", "track_error_avg_m", "track_error_max_m",
+        "mission_track_error_avg_m", "mission_track_error_max_m",
+        "arm_moving_track_error_avg_m")
 INCL_KEYS = ("inclination_est_deg", "inclination_err_deg", "inclination_settle_s")
 
 
@@ -40,27 +44,33 @@ def paper_table(seeds: int, scenarios: list[str] | None = None) -> dict:
             vals = [r[key] for r in runs if key in r and math.isfinite(r[key])]
             if vals and name.startswith("circle-incline"):
                 row[key] = {"mean": sum(vals) / len(vals), "worst": max(vals)}
+        placed = [r["object_on_box"] for r in runs if "object_on_box" in r]
+        if placed:  # on how many seeds the object ended resting on the box's top
+            row["object_on_box"] = {"seeds": sum(placed), "all": all(placed)}
         row["failsafes"] = sum(1 for r in runs if r.get("failsafe_hold"))
         table[name] = row
     return table
 
 
 def format_table(table: dict) -> str:
-    lines = [f"{'scenario':24s} {'metric':18s} {'mean':>9s} {'worst':>9s} {'paper':>9s}"]
+    lines = [f"{'scenario':24s} {'metric':28s} {'mean':>9s} {'worst':>9s} {'paper':>9s}"]
     for name, row in table.items():
         for key in KEYS:
             if key not in row:
                 continue
             paper = row["paper"].get(key)
             p = f"{paper * 100:8.2f}" if paper is not None else "       --"
-            lines.append(f"{name:24s} {key[:-2]:18s} {row[key]['mean'] * 100:8.2f} "
+            lines.append(f"{name:24s} {key[:-2]:28s} {row[key]['mean'] * 100:8.2f} "
                          f"{row[key]['worst'] * 100:8.2f} {p}  cm")
         for key in INCL_KEYS:
             if key in row:
                 paper = row["paper"].get(key)
                 p = f"{paper:8.2f}" if paper is not None else "       --"
-                lines.append(f"{name:24s} {key:18s} {row[key]['mean']:8.2f} "
+                lines.append(f"{name:24s} {key:28s} {row[key]['mean']:8.2f} "
                              f"{row[key]['worst']:8.2f} {p}")
+        if "object_on_box" in row:
+            lines.append(f"{name:24s} {'object_on_box':28s} {row['object_on_box']['seeds']:>9d}"
+                         f" of {row['seeds']} seeds")
     lines.append(f"({next(iter(table.values()))['seeds'] if table else 0} seeds; paper: the "
                  "real robot; errors in cm, inclinations in deg, settle in s)")
     return "\n".join(lines)

@@ -132,6 +132,15 @@ class GraspObject:
     mass_kg: float = param(0.03, "kg", 0.0, 2.0, "its mass")
     grasp_radius_m: float = param(0.015, "m", 0.001, 0.2,
                                   "the closing gripper takes it if the tip is this close")
+    rest_height_m: float = param(0.06, "m", 0.0, 1.0,
+                                 "its grasp point above its base (where it rests on a surface)")
+    half_size_m: float = param(0.02, "m", 0.0, 1.0,
+                               "half its footprint: resting on a face means this far inside")
+    friction: float = param(0.5, "", 0.05, 2.0,
+                            "friction against the surfaces it lands on (slope it stays on, "
+                            "sliding on landing)")
+    place_on: str = param("", "", desc="the plane the scenario wants it placed on (metrics: "
+                          "object_on_box); empty: none")
 
 
 @config

@@ -128,7 +128,7 @@ class ArmController:
         self.last_ik = res
         if not res.reached:
             return False
-        self.go(t, res.q, q_now)
+        self.go(t, tuple(float(x) for x in res.q), q_now)  # plain floats: the log's JSON
         return True
 
     def set_gripper(self, closed: bool) -> None:
