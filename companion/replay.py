@@ -399,7 +399,8 @@ class _Loop:
             out = dataclasses.replace(
                 out, **{name: None for name, topic in _OUTPUT_FIELDS
                         if getattr(out, name) is not None and topic not in have},
-                events=out.events if "/out/mode_event" in have else ())
+                events=out.events if "/out/mode_event" in have else (),
+                diagnostics=out.diagnostics if "/out/diag" in have else ())
         if len(self.logged) and not final:
             stale = [k for k in self.logged if k < t]
             for k in stale:
@@ -498,6 +499,7 @@ def _parts(out: Outputs) -> list[tuple[str, Any]]:
     items = [(TOPIC[type(m)], m) for m in (out.estimate, out.setpoint, out.joint_goals,
                                            out.debug) if m is not None]
     items.extend(("/out/mode_event", ev) for ev in out.events)
+    items.extend(("/out/diag", d) for d in out.diagnostics)
     items.sort(key=_first)
     return items
 

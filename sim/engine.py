@@ -21,9 +21,10 @@ import numpy as np
 from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
 from companion.dynamics.frames import qrotate, qrotate_inv, rotmat
-from companion.msgs import Outputs
+from companion.msgs import Header, Outputs, ServiceEvent
 from sim.arm import SimArm
 from sim.contact import Contact
+from sim.faults import Faults
 from sim.fcu import Fcu
 from sim.noise import Normals, Uniforms
 from sim.scenario import Scenario
@@ -113,6 +114,9 @@ class LockstepSim:
         self._fcu_sigma = self.imu.g_sigma
         self.pipeline = Pipeline(scenario.companion)
         self.mailbox = Mailbox()
+        self.faults = Faults(prof.faults)  # scripted by the scenario; none by default
+        self.faults.wrap_mhe(self.pipeline.mhe, lambda: self.pipeline.last_t_ns)
+        self.tick_overruns = 0
         self.tip_b = self.arm.tip_b()
         self.pen_force_n = 0.0
 
@@ -151,11 +155,16 @@ class LockstepSim:
         events = []
         compute: list[int] = []
         clock = time.perf_counter_ns
+        faults = self.faults if self.faults.any else None
         wall0 = time.perf_counter()
         for k in range(n_steps):
             t = k * dt_ns
             if t >= next_imu:
-                box.put(imu.sample(t, veh))
+                m = imu.sample(t, veh)
+                if faults is not None:
+                    m = faults.imu(m)
+                if m is not None:
+                    box.put(m)
                 next_imu += imu.period_ns
             if t >= next_att:
                 box.put(att.sample(t, veh))
@@ -163,11 +172,11 @@ class LockstepSim:
             if t >= mocap.next_ns:
                 m = mocap.sample(t, veh)
                 if m is not None:
-                    box.put(m)
+                    box.put(m if faults is None else faults.mocap(m))
             if t >= next_servo:
                 box.put(arm.sample(t))
                 next_servo += arm.period_ns
-            if t >= next_tick:
+            if t >= next_tick and not (faults is not None and faults.tick_stalled(t)):
                 inputs = box.drain(t)
                 c0 = clock()
                 out = pipe.step(t, inputs)
@@ -193,6 +202,9 @@ class LockstepSim:
                 events.extend(out.events)
                 self._record(trace, t, out)
                 next_tick += tick_ns
+                if next_tick <= t:  # the host stalled: count it, restart the schedule from now
+                    self._overrun(t, t - next_tick + tick_ns, log)
+                    next_tick = t + tick_ns
             while pending and pending[0][0] <= t:
                 sp = heapq.heappop(pending)[2]
                 fcu.set_setpoint(sp.q_wb, sp.thrust, t * 1e-9)
@@ -221,11 +233,23 @@ class LockstepSim:
         wall = time.perf_counter() - wall0
         occl = [(a * 1e-9, b * 1e-9) for a, b in mocap.occlusions]
         counters = {"ekf": self.pipeline.ekf.counters.as_dict(),
+                    "tick_overruns": self.tick_overruns, "faults": dict(self.faults.injected),
+                    "inputs_rejected": pipe.diags.per_source("input_rejected"),
+                    "mhe_failures": pipe.mhe_failures,
                     "mailbox_dropped": box.dropped,
                     "thrust_accepted": pipe.thrust.accepted,
                     "thrust_rejected": pipe.thrust.rejected}
         return RunResult(sc, self.seed, self.truth, trace, occl, events, wall, compute,
                          fcu.failsafe, counters, self.objects)
+
+    def _overrun(self, t_ns: int, late_ns: int, log) -> None:
+        """As the live service's tick loop does: counted, logged, never caught up in a burst."""
+        self.tick_overruns += 1
+        if log is not None:
+            log(ServiceEvent(header=Header(stamp_ns=t_ns, recv_ns=t_ns, seq=self.tick_overruns,
+                                           source="sim"),
+                             kind="tick_overrun", detail=f"tick {late_ns * 1e-6:.1f} ms late: "
+                             "the missed ticks are not run", count=self.tick_overruns), t_ns)
 
     def _pen(self, tip_b, tip_bd, com) -> tuple[tuple, tuple]:
         """The planes' force on the tool tip (world) and its torque about the CoM (body)."""
@@ -283,3 +307,5 @@ def _log_outputs(log: Callable[[object, int], None], out: Outputs, t_ns: int) ->
             log(msg, t_ns)
     for ev in out.events:
         log(ev, t_ns)
+    for d in out.diagnostics:
+        log(d, t_ns)

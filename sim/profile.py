@@ -205,6 +205,29 @@ class Plane:
                                                "half sizes along u and v; contact ends beyond")
 
 
+Windows = tuple[tuple[float, float], ...]
+
+
+@config
+class FaultProfile:
+    """Faults a scenario scripts (`sim: {faults: {...}}`, or `--set sim.faults.KEY=...`), on top of
+    the profile's random ones; none by default. Each is a list of (start, duration) windows in
+    seconds of simulated time (`sim/faults.py` applies them). A dry run of a fault: e.g.
+    `companion sim --set 'sim.faults.imu_stalls=[[5,0.5]]'`."""
+
+    imu_stalls: Windows = param((), "s", 0.0, 3600.0, "the IMU stream stops (no HIGHRES_IMU "
+                                "reaches the companion; PX4's own loops go on)")
+    imu_corrupt: Windows = param((), "s", 0.0, 3600.0, "IMU samples carry a corrupt value")
+    mocap_corrupt: Windows = param((), "s", 0.0, 3600.0, "mocap poses carry a corrupt value "
+                                   "(flagged valid)")
+    corrupt_value: str = param("nan", "", choices=("nan", "inf", "absurd"),
+                               desc="what a corrupt sample holds: NaN, +inf, or a finite "
+                               "absurdity (1e4 m, 1e3 m/s^2)")
+    tick_stalls: Windows = param((), "s", 0.0, 3600.0, "the companion's host stalls: no tick "
+                                 "runs; the next runs late, once (never a burst)")
+    mhe_raises: Windows = param((), "s", 0.0, 3600.0, "every MHE solve raises")
+
+
 @config
 class SimProfile:
     physics_hz: float = param(1000.0, "Hz", 100.0, 10000.0, "fixed physics step")
@@ -218,6 +241,7 @@ class SimProfile:
     contact: ContactProfile = section(ContactProfile)
     objects: tuple[GraspObject, ...] = items(GraspObject, desc="graspable objects (scenarios)")
     planes: tuple[Plane, ...] = items(Plane, desc="contact surfaces (scenarios)")
+    faults: FaultProfile = section(FaultProfile)
 
 
 def load_profile(path: str | Path = PROFILE_PATH, overrides: list[str] = ()) -> SimProfile:

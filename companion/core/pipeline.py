@@ -11,15 +11,19 @@ or terrestrial) -> thrust model -> outputs.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
 from companion.config.params import CompanionConfig, Task
+from companion.config.schema import ConfigError
 from companion.control.aerial import AerialController
 from companion.control.arm import ArmController
 from companion.control.terrestrial import TerrestrialController
 from companion.control.tip import TipTracker
 from companion.control.torque_ff import TorqueFeedForward
+from companion.core.guard import Diagnostics, admit, joint_goals_ok, setpoint_ok
+from companion.core.missions import parse_tasks
 from companion.dynamics.arm import ArmModel
 from companion.dynamics.frames import qexp, qmul, qrotate, qrotate_inv, yaw_of
 from companion.dynamics.rolling import Surface
@@ -37,6 +41,7 @@ from companion.msgs import (
     ImuSample,
     InputMsg,
     JointGoals,
+    MissionCommand,
     MocapPose,
     ModeEvent,
     ModeRequest,
@@ -91,6 +96,10 @@ class Pipeline:
         self.ref_yaw = 0.0
         self._hold: RefSample | None = None
         self._thrust_imu_ns: int | None = None
+        self.diags = Diagnostics()  # what the core noticed, logged as /out/diag
+        self._imu_stale = False
+        self._last_sp: AttitudeSetpoint | None = None  # the last setpoint that passed the guard
+        self._last_jg: JointGoals | None = None
 
     # ------------------------------------------------------------------------------ the tick
     def step(self, t_ns: int, inputs: Sequence[InputMsg]) -> Outputs:
@@ -99,6 +108,7 @@ class Pipeline:
             (t_ns - self.last_t_ns) * 1e-9)
         self.last_t_ns = t_ns
         consumed = tuple((m.header.source, m.header.seq) for m in inputs)
+        inputs = admit(t_ns, inputs, self.diags)  # non-finite or absurd: counted, logged
         imu = [m for m in inputs if isinstance(m, ImuSample)]
         for msg in inputs:
             self._apply(msg)
@@ -107,6 +117,7 @@ class Pipeline:
         record = TickRecord(header=hdr, tick=self.tick, consumed=consumed)
         est = self.ekf.estimate(t_ns, hdr)
         healthy = est is not None and est.healthy
+        self._watch_imu(t_ns)
         t_m = 0.0 if self.mission_t0_ns is None else (t_ns - self.mission_t0_ns) * 1e-9
         events: list[ModeEvent] = [e for e in (self.modes.request(t_ns, m.request, m.reason)
                                                for m in inputs if isinstance(m, ModeRequest))
@@ -125,9 +136,12 @@ class Pipeline:
         self._note(events, self.modes.update(
             t_ns, healthy, self.last_fcu, in_contact=touch is not None and touch.in_contact,
             thrust_exhausted=self._exhausted(t_ns), settle_s=self.cfg.contact.settle_s))
+        for m in inputs:
+            if isinstance(m, MissionCommand):
+                self._take_mission(t_ns, t_m, est, healthy, m, events)
         if est is None or self.modes.mode in (modes.WAIT, modes.LANDING):
-            return Outputs(setpoint=None, joint_goals=self._joint_goals(hdr, t_m), estimate=est,
-                           debug=None, record=record, events=tuple(events))
+            return self._outputs(hdr, None, self._joint_goals(hdr, t_m), est, None, record,
+                                 events)
         if self.modes.mode == modes.AERIAL:
             task = self.mission.task
             if task is None or not task.tip:  # free flight only: a pen pushes back
@@ -169,6 +183,8 @@ class Pipeline:
         self.thrust.command(u, dt)
         self._thrust_n, self._arm_force_w = self.thrust.to_newtons(u), arm_only_w
         setpoint = AttitudeSetpoint(header=hdr, q_wb=q_sp, thrust=u, thrust_n=thrust_n)
+        if self._imu_stale:  # the loop above ran on a frozen estimate: not that
+            setpoint = self._blind_setpoint(hdr, mode)
         nan = math.nan
         debug = ControlDebug(
             header=hdr, mode=mode, p_ref_w=ref.p_w, v_ref_w=ref.v_w, a_ref_w=ref.a_w,
@@ -181,8 +197,8 @@ class Pipeline:
             heading_sp_rad=info.alpha_sp_rad if info else nan,
             thrust_shortfall_n=info.shortfall_n if info else nan,
             **self._mhe_debug())
-        return Outputs(setpoint=setpoint, joint_goals=self._joint_goals(hdr, t_m), estimate=est,
-                       debug=debug, record=record, events=tuple(events))
+        return self._outputs(hdr, setpoint, self._joint_goals(hdr, t_m), est, debug, record,
+                             events)
 
     # ------------------------------------------------------------------------------ the mission
     def _note(self, events: list[ModeEvent], ev: ModeEvent | None) -> None:
@@ -308,11 +324,16 @@ class Pipeline:
             return
         try:
             sol = self.mhe.solve()
-        except Exception:  # noqa: BLE001 -- a failed solve must never take the tick down
+        except Exception as e:  # noqa: BLE001 -- a failed solve must never take the tick down
             self.mhe_failures += 1
+            self.diags.note(self.last_t_ns, "mhe_failed", "mhe",
+                            f"solve raised {type(e).__name__}: {e}; last good estimate kept")
             return
         if not sol.ok:
             self.mhe_failures += 1
+            self.diags.note(self.last_t_ns, "mhe_failed", "mhe",
+                            "no solution (iteration limit or infeasible); last good estimate "
+                            "kept")
             return
         self._mhe_next = sol
         self._adopt_surface(sol)
@@ -484,7 +505,107 @@ class Pipeline:
             self.last_servo = msg
         elif isinstance(msg, FcuStatus):
             self.last_fcu = msg
-        elif isinstance(msg, ModeRequest):
+        elif isinstance(msg, ModeRequest | MissionCommand):
             pass  # handled with the mode manager, after the estimator
         else:
             self.ignored += 1
+
+    # ------------------------------------------------------------------------------ faults
+    def _outputs(self, hdr: Header, sp, jg, est, debug, record, events) -> Outputs:
+        """The tick's outputs through the exit guard: nothing non-finite or out of range goes
+        to PX4 or the servos (the last good command is repeated instead, and it is logged)."""
+        if sp is not None:
+            if setpoint_ok(sp):
+                self._last_sp = sp
+            else:
+                self.diags.note(hdr.stamp_ns, "output_guarded", "setpoint",
+                                f"refused q_wb={list(sp.q_wb)} thrust={sp.thrust}")
+                sp = self._level_setpoint(hdr)
+        if jg is not None:
+            if joint_goals_ok(jg):
+                self._last_jg = jg
+            else:
+                self.diags.note(hdr.stamp_ns, "output_guarded", "joint_goals",
+                                f"refused q={list(jg.q)}")
+                last = self._last_jg
+                jg = None if last is None else JointGoals(header=hdr, q=last.q,
+                                                          qd=(0.0,) * len(last.q),
+                                                          gripper=last.gripper)
+        return Outputs(setpoint=sp, joint_goals=jg, estimate=est, debug=debug, record=record,
+                       events=tuple(events), diagnostics=self.diags.take())
+
+    def _watch_imu(self, t_ns: int) -> None:
+        """An IMU stall: the EKF cannot predict, its estimate freezes (and is flagged
+        unhealthy), so no loop may be closed on it: see `_blind_setpoint`."""
+        stale = self.ekf.imu_stale(t_ns)
+        if stale == self._imu_stale:
+            return
+        self._imu_stale = stale
+        if stale:
+            self.diags.note(t_ns, "imu_stale", "px4.imu", "no IMU sample for more than "
+                            f"{self.cfg.ekf.max_extrapolation_s:.3g} s: estimate frozen, "
+                            "flying blind (level, hover thrust)", always=True)
+        else:
+            self.aerial.reset()  # its integrators ran on the frozen estimate
+            self.diags.note(t_ns, "imu_back", "px4.imu", "IMU samples again: the estimator "
+                            "restarts from the next mocap pose", always=True)
+
+    def _blind_setpoint(self, hdr: Header, mode: str) -> AttitudeSetpoint:
+        """Without the IMU the companion knows neither its attitude rates nor its velocity, but
+        PX4's attitude loop runs on its own IMU. In the air: level at the reference's yaw and
+        the learnt hover thrust (ask for no acceleration, rather than for a correction computed
+        from a frozen state; PX4 falls back on its own failsafe if the setpoints stop). On a
+        surface: the last good setpoint, pressing and holding still on the wheels' friction."""
+        if mode in modes.ON_SURFACE and self._last_sp is not None:
+            last = self._last_sp
+            return AttitudeSetpoint(header=hdr, q_wb=last.q_wb, thrust=last.thrust,
+                                    thrust_n=last.thrust_n)
+        return self._level_setpoint(hdr)
+
+    def _level_setpoint(self, hdr: Header) -> AttitudeSetpoint:
+        u = min(max(self.thrust.hover_thrust, 0.0), 1.0)
+        h = 0.5 * self.ref_yaw
+        return AttitudeSetpoint(header=hdr, q_wb=(math.cos(h), 0.0, 0.0, math.sin(h)), thrust=u,
+                                thrust_n=self.thrust.to_newtons(u))
+
+    # ------------------------------------------------------------------------------ ground
+    def _take_mission(self, t_ns: int, t_m: float, est, healthy: bool, cmd: MissionCommand,
+                      events: list[ModeEvent]) -> None:
+        """A ground mission: parsed and checked again (the link's envelope check is not the
+        core's only defence), taken only in a mode where starting a mission is safe, and
+        started from where the vehicle is. The outcome is logged as a diagnostic."""
+        mode = self.modes.mode
+        why = modes.refuses_mission(mode, started=self.mission_t0_ns is not None)
+        if why is None and not healthy:
+            why = "the estimator is not healthy"
+        tasks = None
+        if why is None:
+            tasks, why = parse_tasks(cmd.tasks)
+        mission = None
+        if why is None:
+            try:
+                if cmd.append and mode != modes.FAILSAFE_HOLD:  # a hold abandoned the old one
+                    mission = self.mission.extended(tasks)
+                else:
+                    mission = Mission(dataclasses.replace(self.cfg, mission=tasks))
+                    mission.surfaces.update(self.mission.surfaces)  # what the MHE learnt
+            except ConfigError as e:
+                why = "; ".join(e.problems)
+        cid = f" {cmd.command_id!r}" if cmd.command_id else ""
+        if why is not None:
+            self.diags.note(t_ns, "mission_rejected", cmd.header.source,
+                            f"mission{cid} refused: {why}", always=True)
+            return
+        was_done = self.mission.done
+        self.mission = mission
+        # flying: a new mission starts from here, now; appended tasks start now if the old
+        # mission was over, else when the task being flown ends
+        if self.mission_t0_ns is not None and (not cmd.append or was_done
+                                               or mode == modes.FAILSAFE_HOLD):
+            if mode == modes.FAILSAFE_HOLD:
+                self._request(t_ns, events, "mission", f"ground mission{cid} accepted")
+            self._next_task(t_m, est.p_w, events)
+        self.diags.note(t_ns, "mission_accepted", cmd.header.source,
+                        f"mission{cid}: {len(tasks)} task(s) "
+                        f"{'appended' if cmd.append else 'replace the mission'} in {mode}",
+                        always=True)

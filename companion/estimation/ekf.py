@@ -68,6 +68,7 @@ class EkfCounters:
     imu_rejected: int = 0  # IMU samples non-finite or not newer than the previous one
     resets: int = 0  # pose reset to the measurement after gating for `mocap_timeout_s`
     decimated: int = 0  # skipped: closer to the previous fused sample than 1/mocap_fuse_hz
+    imu_stalls: int = 0  # IMU silent beyond `max_extrapolation_s`: prediction restarted
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -284,6 +285,9 @@ class Ekf:
             return
         if t <= self._t_ns:  # only right after initialising from a pose newer than the IMU
             return
+        if t - self._t_ns > self._max_extrap_ns:
+            self._restart_after_stall(t, g, a, period)
+            return
         self._step(t, g, a, period)
         held = self._held
         if held is not None and held[0] <= t:
@@ -477,6 +481,33 @@ class Ekf:
         for i in range(6):
             n[10 + i] += dx[9 + i]
         # The reset Jacobian I - [δθ/2]x is skipped: δθ is ~1e-3 rad, its effect ~1e-6 relative.
+
+    def imu_stale(self, t_ns: int) -> bool:
+        """No IMU sample for longer than the estimate may extrapolate: an IMU stall."""
+        return self._initialised and t_ns - self._t_ns > self._max_extrap_ns
+
+    def _restart_after_stall(self, t: int, g, a, period: int) -> None:
+        """The IMU was silent for longer than the estimate may extrapolate. Integrating one
+        sample across the gap would throw position and velocity off by v*gap + a*gap^2/2, so
+        nothing is integrated across it: the state restarts at `t` with the pose it had, no
+        velocity, the biases kept, and position, velocity and attitude uncertain enough that
+        the next mocap pose is taken, not gated. The estimate is unhealthy (pos_std) until
+        mocap has pulled it back in."""
+        self.counters.imu_stalls += 1
+        kf = self.kf
+        kf.nom[3:6] = [0.0, 0.0, 0.0]
+        P = kf.P.copy()
+        for i in range(9):  # position, velocity, attitude: decorrelated and wide
+            P[i, :] = 0.0
+            P[:, i] = 0.0
+        for i in range(3):
+            P[_P + i, _P + i] = 1.0  # (1 m)^2: wherever the stall let it drift
+            P[_V + i, _V + i] = self.cfg.init_vel_std_mps ** 2
+            P[_TH + i, _TH + i] = 0.1 ** 2  # PX4 kept it level; yaw may have moved
+        kf.P = P
+        self._t_ns = t
+        self._held = None
+        self._hist = [_Snap(t, tuple(kf.nom), kf.P, g, a, period)]
 
     def _reset_pose(self, p_m, q_m) -> None:
         """Take position and attitude from the pose; decorrelate them from the rest."""

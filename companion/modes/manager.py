@@ -16,6 +16,12 @@ asks, and returns the mode and, on every change, a `ModeEvent` with its reason.
     APPROACH, DETACH --estimator unhealthy--> FAILSAFE
     any --"land" requested--> LANDING (final: PX4 flies the descent)
     flying or on a surface --"hold" requested (the ground)--> FAILSAFE_HOLD
+    FAILSAFE_HOLD --a ground mission taken ("mission")--> AERIAL
+
+A ground mission (`MissionCommand`) is taken only where starting one is safe (`refuses_mission`):
+READY before the flight (it replaces the configured mission), AERIAL (free flight), and
+FAILSAFE_HOLD (the operator resumes after a hold); never on or at a surface (detach first),
+while the estimator is lost, or while landing.
 
 FAILSAFE_HOLD is the safe state off a surface: the aerial controller holds a point clear of it,
 the mission is abandoned, and only a land request (or PX4's pilot) ends it. FAILSAFE_ATTACHED
@@ -45,6 +51,22 @@ FLYING = (AERIAL, APPROACH, DETACH, FAILSAFE_HOLD)  # the aerial controller flie
 HOLD_AFTER_FAILSAFE_S = 1.0  # estimator must stay healthy this long to leave the failsafe
 
 
+def refuses_mission(mode: str, started: bool) -> str | None:
+    """Why a ground mission may not start in `mode` now (None: it may). `started`: the mission
+    clock runs (the vehicle has flown)."""
+    if mode == READY and not started:
+        return None
+    if mode in (AERIAL, FAILSAFE_HOLD):
+        return None
+    if mode == READY:
+        return "PX4 is not flying the companion's setpoints (out of offboard): not now"
+    if mode in ON_SURFACE or mode in (APPROACH, DETACH):
+        return f"in {mode}, on or at a surface: detach (or hold) first"
+    if mode == LANDING:
+        return "the vehicle is landing"
+    return f"in {mode} (no healthy estimate): not now"
+
+
 class ModeManager:
     def __init__(self, require_offboard: bool = False) -> None:
         """`require_offboard`: AERIAL only while PX4 reports offboard and armed (live, HIL);
@@ -69,6 +91,8 @@ class ModeManager:
                             "should be: holding clear of it")
         if request == "detach" and m in (CONTACT, TERRESTRIAL):
             return self._go(t_ns, DETACH, reason or "detach: backing off the surface")
+        if request == "mission" and m == FAILSAFE_HOLD:
+            return self._go(t_ns, AERIAL, reason or "ground mission accepted: flying it")
         if request == "detached" and m == DETACH:
             return self._go(t_ns, AERIAL, reason or "clear of the surface")
         return None

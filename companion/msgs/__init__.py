@@ -90,6 +90,20 @@ class ModeRequest:
     reason: str = ""
 
 
+@_msg
+class MissionCommand:
+    """Mission tasks from the ground (already checked against the flight envelope by the link):
+    replace the rest of the mission, or append to it. Each task is the JSON text of a config
+    `Task` (companion.config.params; the contract does not import it, it pulls in the arm
+    model): the core parses and bounds-checks it again, and takes the mission only in a mode
+    where a new mission is safe to start (`companion/modes/manager.py`, `accepts_mission`)."""
+
+    header: Header
+    tasks: tuple[str, ...]  # one JSON object per task, keys as in a config's `mission:` list
+    append: bool = False
+    command_id: str = ""
+
+
 # ---------------------------------------------------------------- outputs (core -> sinks)
 @_msg
 class AttitudeSetpoint:
@@ -162,6 +176,30 @@ class ModeEvent:
 
 
 @_msg
+class Diagnostic:
+    """Something the core noticed that is not a mode change: an input it refused (non-finite or
+    absurd values), an output it would not send, the IMU going stale and back, an MHE solve
+    that failed, a ground mission taken or refused. Logged, so the log says what happened."""
+
+    header: Header
+    kind: str  # e.g. "input_rejected", "imu_stale", "mission_rejected"
+    source: str  # whose: the input's header.source, "mhe", "ground", "core"
+    detail: str
+    count: int  # how many of this kind from this source so far (this one included)
+
+
+@_msg
+class ServiceEvent:
+    """The live service's own record of a fault around the core (a tick overrun, the previous
+    run's log recovered at startup): not a pipeline output, so replay does not compare it."""
+
+    header: Header
+    kind: str  # "tick_overrun", "log_recovered", ...
+    detail: str
+    count: int
+
+
+@_msg
 class TickRecord:
     """Which inputs a tick consumed, so that a replay can hand it exactly the same ones."""
 
@@ -180,9 +218,11 @@ class Outputs:
     debug: ControlDebug | None
     record: TickRecord
     events: tuple[ModeEvent, ...] = field(default=())
+    diagnostics: tuple[Diagnostic, ...] = field(default=())
 
 
-InputMsg = ImuSample | AttitudeSample | MocapPose | ServoState | FcuStatus | ModeRequest
+InputMsg = (ImuSample | AttitudeSample | MocapPose | ServoState | FcuStatus | ModeRequest
+            | MissionCommand)
 
 #: topic of every message type in the log
 TOPIC = {
@@ -192,10 +232,13 @@ TOPIC = {
     ServoState: "/in/servo",
     FcuStatus: "/in/fcu_status",
     ModeRequest: "/in/mode_request",
+    MissionCommand: "/in/mission",
     AttitudeSetpoint: "/out/setpoint",
     JointGoals: "/out/joint_goals",
     StateEstimate: "/out/estimate",
     ControlDebug: "/out/control",
     ModeEvent: "/out/mode_event",
+    Diagnostic: "/out/diag",
     TickRecord: "/tick",
+    ServiceEvent: "/service/event",
 }

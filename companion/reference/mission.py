@@ -22,6 +22,7 @@ column). An `attach` right before a drawing aims at where that drawing's vehicle
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -178,6 +179,17 @@ class Mission:
         self.end_w: Vec3 = _ZERO
         self.t_end = 0.0
         self.done = False
+
+    def extended(self, tasks) -> Mission:
+        """This mission with `tasks` appended (a ground command), checked as a whole (attach and
+        detach in order) and its progress kept: the task being flown goes on, and once the
+        mission was over the next `start_next` starts the first new task. Raises ConfigError."""
+        new = Mission(dataclasses.replace(self.cfg, mission=(*self.tasks, *tasks)))
+        keep = new.cfg, new.tasks, new.on_surface
+        new.__dict__.update(self.__dict__)
+        new.cfg, new.tasks, new.on_surface = keep
+        new.done = False
+        return new
 
     # ------------------------------------------------------------------------------ sequencing
     def start_next(self, t: float, p_w: Vec3) -> Task | None:

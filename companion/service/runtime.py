@@ -34,7 +34,7 @@ from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
 from companion.logging.writer import McapLog
 from companion.modes import manager as modes
-from companion.msgs import TOPIC, Header, InputMsg, MocapPose, ModeRequest, Outputs
+from companion.msgs import Header, InputMsg, MocapPose, ModeRequest, Outputs
 from companion.service.systemd import Notifier
 
 log = logging.getLogger("companion.service")
@@ -88,8 +88,7 @@ class Service:
     # ------------------------------------------------------------------------------ edges
     def _put(self, msg: InputMsg) -> None:
         self.mailbox.put(msg)
-        if type(msg) in TOPIC:  # a ground MissionCommand has no log topic yet
-            self.log.write(msg, msg.header.recv_ns)
+        self.log.write(msg, msg.header.recv_ns)
         if isinstance(msg, MocapPose) and msg.valid and self.cfg.live.px4.forward_mocap:
             self.px4.send_mocap(msg)
 

@@ -21,14 +21,16 @@ import orjson
 import pytest
 import yaml
 
-from companion.adapters.zenoh import GroundLink, MissionCommand, build_config, keys, open_session
+from companion.adapters.zenoh import GroundLink, build_config, keys, open_session
 from companion.config.params import CompanionConfig
 from companion.config.schema import load
 from companion.core.clock import MonotonicClock
 from companion.core.mailbox import Mailbox
+from companion.core.missions import parse_tasks
 from companion.logging.reader import read_log
 from companion.msgs import (
     Header,
+    MissionCommand,
     ModeEvent,
     ModeRequest,
     Outputs,
@@ -260,9 +262,10 @@ def test_accepted_commands_reach_the_mailbox(usrpwd_dir):
                      "command": "mode", "id": ""}
         mission, hold = robot.drain()
         assert isinstance(mission, MissionCommand) and mission.append
-        assert [t.kind for t in mission.tasks] == ["goto", "hover"]
-        assert mission.tasks[0].target_w == (1.0, 0.5, 1.2)
-        assert mission.tasks[1].arm_q_rad == (1.0, 0.5, -0.5, 0.2)
+        tasks, why = parse_tasks(mission.tasks)  # as the core takes them
+        assert why is None and [t.kind for t in tasks] == ["goto", "hover"]
+        assert tasks[0].target_w == (1.0, 0.5, 1.2)
+        assert tasks[1].arm_q_rad == (1.0, 0.5, -0.5, 0.2)
         assert mission.header.source == "ground" and mission.command_id == "m1"
         assert isinstance(hold, ModeRequest) and (hold.request, hold.reason) == ("hold", "wind")
         assert hold.header.seq > mission.header.seq

@@ -7,7 +7,9 @@ import math
 import orjson
 import pytest
 
-from companion.adapters.zenoh.commands import Envelope, MissionCommand
+from companion.adapters.zenoh.commands import Envelope
+from companion.core.missions import parse_tasks
+from companion.msgs import MissionCommand
 from companion.config.params import CompanionConfig
 from companion.config.schema import ConfigError, load
 from companion.modes import manager as modes
@@ -27,7 +29,8 @@ def mission(*tasks, **extra) -> bytes:
 def test_goto_inside_the_box_is_accepted_and_parsed_as_tasks():
     v = env().check("mission", mission({"kind": "goto", "target_w": [1.9, -1.9, 2.4]}), HDR)
     assert v.accepted and isinstance(v.msg, MissionCommand)
-    assert v.msg.tasks[0].target_w == (1.9, -1.9, 2.4) and not v.msg.append
+    tasks, why = parse_tasks(v.msg.tasks)  # as the core takes them
+    assert why is None and tasks[0].target_w == (1.9, -1.9, 2.4) and not v.msg.append
 
 
 @pytest.mark.parametrize("target", [[2.01, 0, 1], [0, -2.01, 1], [0, 0, -0.01], [0, 0, 2.51]])

@@ -23,23 +23,17 @@ from dataclasses import dataclass
 import orjson
 
 from companion.config.params import CompanionConfig, Task
-from companion.config.schema import ConfigError, load
+from companion.config.schema import ConfigError, load, to_dict
 from companion.modes import manager as modes
-from companion.msgs import Header, ModeRequest
+from companion.msgs import Header, MissionCommand, ModeRequest
 
 KINDS = ("mission", "mode", "estop")
 MODE_REQUESTS = ("land", "hold")
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class MissionCommand:
-    """Tasks from the ground: replace the rest of the mission, or append to it. Defined here until
-    the message contract (companion.msgs) takes it; the core does not act on it yet."""
-
-    header: Header
-    tasks: tuple[Task, ...]
-    append: bool = False
-    command_id: str = ""
+def task_json(t: Task) -> str:
+    """A task as the message carries it: canonical JSON (sorted keys), every field spelt out."""
+    return orjson.dumps(to_dict(t), option=orjson.OPT_SORT_KEYS).decode()
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,5 +189,5 @@ class Envelope:
         if problems:
             return _no("; ".join(problems), cid)
         return Verdict(True, f"{len(parsed)} task(s) {'appended' if append else 'queued'}",
-                       MissionCommand(header=header, tasks=tuple(parsed), append=append,
-                                      command_id=cid), command_id=cid)
+                       MissionCommand(header=header, tasks=tuple(map(task_json, parsed)),
+                                      append=append, command_id=cid), command_id=cid)

@@ -1,0 +1,89 @@
+"""The core's entrance check: an input with a non-finite or physically absurd value is refused
+before any estimator or controller sees it (a NaN fused once poisons the EKF's covariance for
+good; an absurd accelerometer reading integrated once throws the velocity off by metres per
+second). Pure: `problem(msg)` says what is wrong with a message, or None.
+
+The limits are the sensors' own ranges (a reading beyond them is not a measurement) and the
+room's size, not flight-envelope limits: a hard manoeuvre must never be refused here.
+The adapters run the same check in their parsers, so a live source's garbage is counted where
+it arrives; the core checks again because the simulator, the replay and the ground link feed
+it directly.
+"""
+
+from __future__ import annotations
+
+import math
+
+from companion.msgs import (
+    AttitudeSample,
+    FcuStatus,
+    ImuSample,
+    InputMsg,
+    MissionCommand,
+    MocapPose,
+    ModeRequest,
+    ServoState,
+)
+
+GYRO_MAX_RADPS = 35.0  # 2000 deg/s: the full scale of a flight controller's gyro
+ACCEL_MAX_MPS2 = 16 * 9.80665  # 16 g: the accelerometer's full scale
+POSITION_MAX_M = 100.0  # far outside any mocap volume
+QUAT_NORM_TOL = 0.01  # a unit quaternion, give or take the wire's rounding
+JOINT_MAX_RAD = 2 * math.pi  # a servo reports within one turn of its zero
+JOINT_RATE_MAX_RADPS = 50.0  # several times any hobby servo's no-load speed
+BATTERY_MAX_V = 60.0
+
+
+def _finite(v) -> bool:
+    return all(math.isfinite(x) for x in v)
+
+
+def _vec(name: str, v, limit: float, unit: str) -> str | None:
+    if len(v) != 3 or not _finite(v):
+        return f"{name} {list(v)} is not three finite numbers"
+    if max(abs(x) for x in v) > limit:
+        return f"{name} {list(v)} is beyond the {limit:.4g} {unit} a sensor can report"
+    return None
+
+
+def _quat(name: str, q) -> str | None:
+    if len(q) != 4 or not _finite(q):
+        return f"{name} {list(q)} is not four finite numbers"
+    n = math.sqrt(sum(c * c for c in q))
+    if abs(n - 1.0) > QUAT_NORM_TOL:
+        return f"{name} has norm {n:.4g}, not a rotation"
+    return None
+
+
+def problem(msg: InputMsg) -> str | None:
+    """What makes `msg` unusable, or None if the core may use it."""
+    h = msg.header
+    if h.stamp_ns < 0 or h.recv_ns < 0:
+        return f"negative time stamp ({h.stamp_ns}, {h.recv_ns})"
+    if isinstance(msg, ImuSample):
+        return (_vec("gyro_b", msg.gyro_b, GYRO_MAX_RADPS, "rad/s")
+                or _vec("accel_b", msg.accel_b, ACCEL_MAX_MPS2, "m/s^2"))
+    if isinstance(msg, MocapPose):
+        if not msg.valid:  # the mocap system's own flag: the EKF counts it, not a fault here
+            return None
+        return _vec("p_w", msg.p_w, POSITION_MAX_M, "m") or _quat("q_wb", msg.q_wb)
+    if isinstance(msg, AttitudeSample):
+        return _quat("q_wb", msg.q_wb) or _vec("omega_b", msg.omega_b, GYRO_MAX_RADPS, "rad/s")
+    if isinstance(msg, ServoState):
+        n = len(msg.q)
+        if len(msg.qd) != n or len(msg.fresh) != n:
+            return f"{n} angles, {len(msg.qd)} rates, {len(msg.fresh)} fresh flags"
+        if not (_finite(msg.q) and _finite(msg.qd)):
+            return f"non-finite joint reading q={list(msg.q)} qd={list(msg.qd)}"
+        if any(abs(q) > JOINT_MAX_RAD for q in msg.q) or any(
+                abs(qd) > JOINT_RATE_MAX_RADPS for qd in msg.qd):
+            return f"joint reading beyond a servo's range q={list(msg.q)} qd={list(msg.qd)}"
+        return None
+    if isinstance(msg, FcuStatus):
+        v = msg.battery_v
+        if v is not None and not (math.isfinite(v) and 0.0 <= v <= BATTERY_MAX_V):
+            return f"battery_v {v} is not a battery voltage"
+        return None
+    if isinstance(msg, ModeRequest | MissionCommand):
+        return None  # parsed and checked where they are taken
+    return f"unknown input type {type(msg).__name__}"
