@@ -17,6 +17,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import orjson
 import pytest
 import yaml
@@ -24,7 +25,7 @@ import yaml
 from companion.adapters.zenoh import GroundLink, build_config, keys, open_session
 from companion.config.params import CompanionConfig
 from companion.config.schema import load
-from companion.core.clock import MonotonicClock
+from companion.core.clock import ManualClock, MonotonicClock
 from companion.core.mailbox import Mailbox
 from companion.core.missions import parse_tasks
 from companion.logging.reader import read_log
@@ -86,10 +87,10 @@ def ground_session(conf_file: Path, endpoint: str, **kw):
 class Robot:
     """A GroundLink served on its own event loop thread, putting into a real Mailbox."""
 
-    def __init__(self, cfg: CompanionConfig):
+    def __init__(self, cfg: CompanionConfig, clock=None):
         self.mailbox = Mailbox()
         self.estops: list[str] = []
-        self.link = GroundLink(cfg, MonotonicClock(), on_estop=self.estops.append)
+        self.link = GroundLink(cfg, clock or MonotonicClock(), on_estop=self.estops.append)
         self.loop = asyncio.new_event_loop()
         self._ready = threading.Event()
         self._thread = threading.Thread(target=self._main, daemon=True)
@@ -464,3 +465,78 @@ def test_service_publishes_telemetry_and_obeys_a_ground_estop(tmp_path):
         ("hold", "hold requested from the ground", "ground"),
         ("land", "e-stop from the ground: test drill", "ground")]
     assert isinstance(logged[0], ModeRequest)
+
+
+# ------------------------------------------------------------------------------ a mission flown
+def test_a_ground_mission_sent_over_zenoh_is_flown_in_the_simulator(usrpwd_dir, tmp_path):
+    """Three mission commands go over a real Zenoh session through the robot's GroundLink (ACL,
+    envelope) on the simulator's clock (5, 6 and 7 s), into the lockstep simulator's mailbox:
+    a replacing waypoint mission, an appended return leg, and one whose attach/detach order is
+    wrong, which only the core can see. The core flies the first two (logged as inputs, so the
+    replay is exact) and refuses the third with its reason in the log."""
+    from companion.config.schema import to_dict
+    from companion.logging.writer import McapLog
+    from companion.replay import replay
+    from sim.engine import LockstepSim
+    from sim.scenario import load_scenario
+
+    wall = {"name": "wall", "point_w": [1.5, 0.0, 1.0], "inclination_deg": 90}
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    clock = ManualClock()
+    out_w, back_w = [0.5, 0.3, 1.2], [0.0, 0.0, 1.0]
+    with Robot(_robot_with_surface(usrpwd_dir, ep, wall), clock) as robot:
+        s = ground_session(usrpwd_dir / "ground.json5", ep, user="gcs", password=USERS["gcs"])
+        try:
+            clock.set(5_000_000_000)
+            a = command(s, "mission", {"id": "out", "tasks": [
+                {"kind": "goto", "target_w": out_w, "speed_mps": 0.3},
+                {"kind": "hover", "target_w": out_w, "duration_s": 1.5}]})
+            clock.set(6_000_000_000)
+            b = command(s, "mission", {"id": "back", "append": True, "tasks": [
+                {"kind": "goto", "target_w": back_w, "speed_mps": 0.3},
+                {"kind": "hover", "target_w": back_w, "duration_s": 10.0}]})
+            clock.set(7_000_000_000)
+            c = command(s, "mission", {"id": "bad-order", "append": True, "tasks": [
+                {"kind": "detach", "surface": "wall"}]})
+        finally:
+            s.close()
+        sent = robot.drain()
+    assert a["accepted"] and b["accepted"] and c["accepted"]  # the envelope passes all three
+    assert [m.command_id for m in sent] == ["out", "back", "bad-order"]
+
+    sc_path = tmp_path / "ground-mission.yaml"
+    sc_path.write_text(yaml.safe_dump({
+        "name": "ground-mission", "duration_s": 16, "start": {"p_w": [0, 0, 1]},
+        "companion": {"surfaces": [wall],
+                      "mission": [{"kind": "hover", "target_w": [0, 0, 1], "duration_s": 60}]}}))
+    sc = load_scenario(str(sc_path))
+    log_path = tmp_path / "ground-mission.mcap"
+    log = McapLog(log_path, {"config": orjson.dumps(to_dict(sc.companion)).decode()},
+                  sc.companion.log)
+    sim = LockstepSim(sc, 2, log=log.write)
+    for m in sent:
+        sim.mailbox.put(m)
+    try:
+        result = sim.run()
+    finally:
+        log.close()
+
+    tr = result.trace.arrays()
+    t, p = tr["t"], tr["p_true"]
+    i_out = (t > 8.5) & (t < 9.3)  # 0.58 m at 0.3 m/s from 5 s, then holding there
+    assert np.abs(p[i_out] - out_w).max() < 0.05
+    assert np.abs(p[t > 14.0] - back_w).max() < 0.05  # the appended leg flown back
+    diags = [m for _t, _s, m in read_log(log_path, topics={"/out/diag"})]
+    taken = [(d.kind, d.detail) for d in diags if d.kind.startswith("mission_")]
+    assert [k for k, _ in taken] == ["mission_accepted", "mission_accepted", "mission_rejected"]
+    assert "'bad-order' refused" in taken[2][1] and "detach while not attached" in taken[2][1]
+    logged = [m for _t, _s, m in read_log(log_path, topics={"/in/mission"})]
+    assert logged == sent  # logged as inputs, decoded back equal
+    rep = replay(log_path)
+    assert rep.mismatches == 0 and rep.missing_inputs == 0, rep.first
+
+
+def _robot_with_surface(conf_dir, endpoint, surface) -> CompanionConfig:
+    return load(CompanionConfig, {"tick_hz": 250, "surfaces": [surface], "live": {"ground": {
+        "enabled": True, "zenoh_config": str(conf_dir / "robot-peer.json5"),
+        "listen": [endpoint]}}})
