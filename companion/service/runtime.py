@@ -34,7 +34,8 @@ from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
 from companion.logging.writer import McapLog
 from companion.modes import manager as modes
-from companion.msgs import Header, InputMsg, MocapPose, ModeRequest, Outputs
+from companion.msgs import Header, InputMsg, MocapPose, ModeRequest, Outputs, ServiceEvent
+from companion.service.recovery import recover_logs, torn_logs
 from companion.service.systemd import Notifier
 
 log = logging.getLogger("companion.service")
@@ -74,7 +75,9 @@ class Service:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         meta = dict(meta or {})
         meta.setdefault("config", json.dumps(to_dict(cfg), sort_keys=True))
+        torn = torn_logs(self.log_path.parent, self.log_path)  # a previous run killed
         self.log = McapLog(self.log_path, meta, cfg.log, backend="process")
+        self.recovered = recover_logs(torn, self.log, self.clock)
         self.stop = asyncio.Event()
         self.systemd = Notifier()
         self.ticks = 0
@@ -152,9 +155,18 @@ class Service:
                 self.systemd.watchdog()
                 wd_next = sent + wd_ns
             nxt += period
-            if now() > nxt + period:  # a whole period late: count it, do not burst
-                self.overruns += 1
+            if (late := now() - nxt) > period:  # a whole period late: count it, do not burst
+                self._overrun(late)
                 nxt = now() + period
+
+    def _overrun(self, late_ns: int) -> None:
+        self.overruns += 1
+        t = self.clock.now_ns()
+        self.log.write(ServiceEvent(
+            header=Header(stamp_ns=t, recv_ns=t, seq=self.overruns, source="service"),
+            kind="tick_overrun", detail=f"tick loop {late_ns * 1e-6:.1f} ms behind: the missed "
+            "ticks are not run, the schedule restarts from now", count=self.overruns), t)
+        log.warning("tick overrun %d: %.1f ms behind", self.overruns, late_ns * 1e-6)
 
     # ------------------------------------------------------------------------------ lifecycle
     async def _until(self, cond, timeout_s: float, what: str) -> None:

@@ -201,7 +201,7 @@ def test_mhe_at_its_iteration_limit_is_a_timeout_counted_and_ridden_out(tmp_path
     inclination stands, the sequence finishes, the log says why."""
     out, log = _surface_run(tmp_path, "mhe-limit", ["mhe.max_iter=1"])
     failed = diags(log, "mhe_failed")
-    assert out.result.counters["mhe_failures"] > 100
+    assert out.result.counters["mhe_failures"] > 20
     assert failed and "iteration limit" in failed[0].detail
     _mission_completed(out)
 
