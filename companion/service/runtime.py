@@ -112,6 +112,7 @@ class Service:
         st, fcu = self.log.stats(), self.px4.status
         return {"ticks": self.ticks, "overruns": self.overruns,
                 "mailbox_dropped": self.mailbox.dropped, "ignored": self.pipeline.ignored,
+                "inputs_rejected": self.pipeline.diags.per_source("input_rejected"),
                 "mission_done": self.pipeline.mission_done, "task": self.pipeline.task_index,
                 "fcu": None if fcu is None else {"link_ok": fcu.link_ok, "armed": fcu.armed,
                                                  "offboard": fcu.offboard,

@@ -352,6 +352,28 @@ def test_foreign_and_malformed_packets_are_dropped_and_counted():
     run(main())
 
 
+def test_non_finite_or_absurd_imu_from_the_wire_is_counted_and_refused_by_the_core():
+    """The parser counts a HIGHRES_IMU whose values are NaN or beyond the sensor's range per
+    stream and hands it on (the log keeps what arrived); the core's entrance refuses it."""
+    from companion.core.inputs import problem
+
+    async def main():
+        async with connected(link_kw={"hold_imu_until_synced": False}) as (sim, link, got):
+            addr = ("127.0.0.1", link.local_address[1])
+            raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            before = link.counters()["imu_invalid"]
+            for marker in (math.nan, 5000.0, 321.0 / 4):
+                raw.sendto(_frame(_imu(marker)), addr)
+            await until(lambda: any(isinstance(m, ImuSample) and m.accel_b[0] == 80.25
+                                    for m in got), what="the good marker")
+            raw.close()
+            assert link.counters()["imu_invalid"] - before == 2
+            mine = [m for m in got if isinstance(m, ImuSample) and (
+                m.accel_b[0] != m.accel_b[0] or m.accel_b[0] in (5000.0, 80.25))]
+            assert [problem(m) is None for m in mine] == [False, False, True]
+    run(main())
+
+
 def _valid_frames() -> list[bytes]:
     return [_frame(_imu(float(i))) for i in range(3)] + [
         _frame(mavlink2.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3)),

@@ -9,6 +9,7 @@ differs from run to run).
 
 import contextlib
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -94,3 +95,81 @@ def test_hil_dry_run_flies_like_lockstep(tmp_path):
     assert hil["ticks_scored"] > 500
     for key in ("track_error_avg_m", "track_error_max_m"):
         assert hil[key] <= 1.5 * lock[key] + 0.001, (key, hil, lock[key])
+
+
+def _sim_serve(tmp_path, px4, cmd, data, name):
+    link = str(tmp_path / f"servo-{name}")
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "sim", "serve", "--scenario", "waypoint-box", "--seed", "3",
+         "--set", MISSION, "--px4-url", f"udpout:127.0.0.1:{px4}",
+         "--natnet-command-port", str(cmd), "--natnet-data-port", str(data),
+         "--servo-link", link, "--duration", "90"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 30
+    while not os.path.exists(link):
+        assert sim.poll() is None, sim.stdout.read()
+        assert time.monotonic() < deadline, "sim serve did not come up"
+        time.sleep(0.1)
+    return sim, link
+
+
+def _companion(px4, cmd, data, link, log):
+    return [sys.executable, "-m", "companion.cli", "run", "--config", "configs/hil.yaml",
+            "--set", MISSION, "--set", f"live.px4.url=udpin:127.0.0.1:{px4}",
+            "--set", f"live.mocap.command_port={cmd}", "--set", f"live.mocap.data_port={data}",
+            "--set", f"live.servo.port={link}", "--set", "live.land_wait_s=0.5",
+            "--log", str(log)]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_kill_9_in_flight_then_the_restarted_service_recovers_its_log_and_flies(tmp_path):
+    """SIGKILL mid-mission, then the service started again on the same log directory, as
+    systemd's Restart=on-failure would (here against a fresh `sim serve`: the simulated PX4
+    has no land detector, so the killed flight's vehicle is not reusable). The new run
+    recovers the torn log before it flies, says so in its log, and completes the mission."""
+    from companion.logging.reader import is_complete, read_log
+
+    px4, cmd, data = _free_udp_ports(3)
+    first, second = tmp_path / "flight-1.mcap", tmp_path / "flight-2.mcap"
+    sim, link = _sim_serve(tmp_path, px4, cmd, data, "a")
+    try:
+        # its own process group: the kill takes the logger process with it, as a power loss,
+        # the OOM killer or systemd's final SIGKILL of the unit's cgroup does (the service alone
+        # killed, its logger process still finishes the file)
+        svc = subprocess.Popen(_companion(px4, cmd, data, link, first), stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        lines = []
+        for line in svc.stdout:  # until it flies, then two more seconds
+            lines.append(line)
+            if "offboard: flying the mission" in line:
+                break
+        assert svc.poll() is None, "".join(lines)
+        time.sleep(2.0)
+        os.killpg(svc.pid, signal.SIGKILL)  # no handler, no flush, no footer
+        svc.communicate(timeout=30)
+        assert svc.returncode == -9
+    finally:
+        sim.terminate()
+        sim.communicate(timeout=30)
+    assert not is_complete(first)
+
+    sim, link = _sim_serve(tmp_path, px4, cmd, data, "b")
+    try:
+        again = subprocess.run(_companion(px4, cmd, data, link, second), capture_output=True,
+                               text=True, timeout=150)
+    finally:
+        sim.terminate()
+        sim.communicate(timeout=30)
+    text = again.stdout + again.stderr
+    assert again.returncode == 0, text
+    assert "previous run's log recovered" in text and "mission complete" in text, text
+    fixed = tmp_path / "flight-1.recovered.mcap"
+    assert is_complete(fixed) and is_complete(second)
+    modes = [m.mode for _t, _s, m in read_log(fixed, topics={"/out/mode_event"})]
+    assert modes[:2] == ["ready", "aerial"]  # the killed flight was flying when it died
+    ev = [m for _t, _s, m in read_log(second, topics={"/service/event"})
+          if m.kind == "log_recovered"]
+    assert len(ev) == 1 and str(first) in ev[0].detail
+    done = [m.mode for _t, _s, m in read_log(second, topics={"/out/mode_event"})]
+    assert done[-1] == "landing" and "aerial" in done

@@ -38,6 +38,7 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from companion.adapters.ports import Put  # noqa: E402
 from companion.adapters.px4 import frames  # noqa: E402
 from companion.core.clock import Clock, MonotonicClock  # noqa: E402
+from companion.core.inputs import problem  # noqa: E402
 from companion.msgs import (  # noqa: E402
     AttitudeSample,
     AttitudeSetpoint,
@@ -346,8 +347,9 @@ _COUNTERS = (
     "link_restored", "timesync_answered", "timesync_samples", "timesync_rejected",
     "timesync_foreign", "stamp_unsynced", "stamp_clamped", "setpoints_sent", "setpoint_invalid",
     "mocap_sent", "mocap_invalid", "mocap_throttled", "command_retries", "stream_requests_failed",
-    "ack_unmatched", "handler_errors",
+    "ack_unmatched", "handler_errors", "imu_invalid", "attitude_invalid", "status_invalid",
 )
+_INVALID = {ImuSample: "imu_invalid", AttitudeSample: "attitude_invalid"}
 
 
 class Px4Link:
@@ -546,6 +548,10 @@ class Px4Link:
         return s
 
     def _emit(self, msg) -> None:
+        if problem(msg) is not None:
+            # counted per stream here; still handed on, so the log holds what arrived and the
+            # core's entrance refuses it (with a logged Diagnostic) in flight and in replay
+            self._c[_INVALID.get(type(msg), "status_invalid")] += 1
         if self._put is not None:
             self._put(msg)
 

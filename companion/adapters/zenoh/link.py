@@ -189,6 +189,9 @@ class GroundLink:
                                 "mode": ev.mode, "reason": ev.reason}
             if ev.mode.startswith("failsafe"):  # failsafe_descend, _hold, _attached
                 self.report_error(t_ns, "modes", f"{ev.previous} -> {ev.mode}: {ev.reason}")
+        for d in out.diagnostics:  # the core's refusals and faults (a mission it would not take)
+            if d.kind not in ("mission_accepted", "imu_back"):
+                self.report_error(t_ns, f"core/{d.source}", f"{d.kind}: {d.detail}")
         self._mode = mode
         self._ticks += 1
         k = self._ticks
