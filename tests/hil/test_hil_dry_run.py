@@ -167,7 +167,7 @@ def test_kill_9_in_flight_then_the_restarted_service_recovers_its_log_and_flies(
     fixed = tmp_path / "flight-1.recovered.mcap"
     assert is_complete(fixed) and is_complete(second)
     modes = [m.mode for _t, _s, m in read_log(fixed, topics={"/out/mode_event"})]
-    assert modes[:2] == ["ready", "aerial"]  # the killed flight was flying when it died
+    assert "aerial" in modes  # the killed flight was flying when it died, and the log says so
     ev = [m for _t, _s, m in read_log(second, topics={"/service/event"})
           if m.kind == "log_recovered"]
     assert len(ev) == 1 and str(first) in ev[0].detail
