@@ -544,7 +544,8 @@ class Pipeline:
         if stale:
             self.diags.note(t_ns, "imu_stale", "px4.imu", "no IMU sample for more than "
                             f"{self.cfg.ekf.max_extrapolation_s:.3g} s: estimate frozen, "
-                            "flying blind (level, hover thrust)", always=True)
+                            "flying blind (in the air level at the hover thrust, on a surface "
+                            "the last setpoint)", always=True)
         else:
             self.aerial.reset()  # its integrators ran on the frozen estimate
             self.diags.note(t_ns, "imu_back", "px4.imu", "IMU samples again: the estimator "

@@ -85,6 +85,32 @@ def test_imu_stall_flies_blind_then_restarts_the_estimator(tmp_path):
     assert np.abs(tr["p_true"][late] - np.array([0, 0, 1])).max() < 0.1
 
 
+@pytest.mark.slow
+def test_imu_stall_on_a_wall_presses_and_holds_still_then_leaves_it(tmp_path):
+    """Rolling on the 90 deg whiteboard when the IMU stalls for 0.5 s: the last setpoint is
+    repeated (pressing), the contact is never lost, and once the estimator is healthy for 1 s
+    the vehicle leaves the wall and holds clear of it, as with mocap dark on the wall. Along the
+    rolling direction only thrust holds the vehicle (the wheels roll), so the repeated setpoint
+    is an open-loop balance: it drifts (4 cm in the 0.5 s here, the stall hitting a roll
+    reversal, where the last setpoint was accelerating)."""
+    log = tmp_path / "wall-stall.mcap"
+    out = run_sim("wall-roll-90", 1, ["sim.faults.imu_stalls=[[11,0.5]]"], log_path=log)
+    seq = modes_of(out)
+    i = seq.index(("terrestrial", "failsafe_attached"))
+    assert seq[i + 1] == ("failsafe_attached", "failsafe_hold")
+    assert "healthy again" in out.result.events[i + 1].reason  # not a contact loss
+    stale, back = diags(log, "imu_stale")[0], diags(log, "imu_back")[0]
+    held = [m for t, m in logged(log, "/out/setpoint")
+            if stale.header.stamp_ns < t < back.header.stamp_ns]
+    assert len(held) > 100 and len({(m.q_wb, m.thrust) for m in held}) == 1
+    tr = out.result.trace.arrays()
+    t = tr["t"]
+    during = (t > 11.0) & (t < 11.5)
+    p = tr["p_true"][during]
+    assert np.linalg.norm(p - p[0], axis=1).max() < 0.08
+    assert np.abs(p[:, 0] - p[0, 0]).max() < 0.005  # pressed on the wall (x: its normal)
+
+
 # ------------------------------------------------------------------------------ bad values
 @pytest.mark.parametrize("value", ["nan", "inf", "absurd"])
 def test_corrupt_inputs_are_refused_counted_per_source_and_never_reach_the_outputs(
