@@ -119,7 +119,9 @@ def mission_errors(r: RunResult) -> dict:
     out = {}
     if sel.any():
         out |= {"mission_track_error_avg_m": float(err[sel].mean()),
-                "mission_track_error_max_m": float(err[sel].max())}
+                "mission_track_error_max_m": float(err[sel].max()),
+                # the body's top speed (the reference's limit is reference.max_speed_mps)
+                "mission_speed_max_mps": float(np.linalg.norm(a["v_true"][sel], axis=1).max())}
     moving = sel & (a["arm_speed"] > ARM_MOVING_RADPS)
     if moving.any():
         out |= {"arm_moving_track_error_avg_m": float(err[moving].mean()),

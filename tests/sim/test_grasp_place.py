@@ -29,6 +29,16 @@ def test_grasp_roll_up_the_box_and_place_one_seed():
               if mode == "terrestrial"]
     assert max(z_roll) - min(z_roll) > 0.18 and max(z_roll) < 0.5
     assert m["object_on_box"] and m["objects"]["object-30g"]["support"] == "box-top"
+    assert obj.landed_at_s > obj.released_at_s  # dropped the last centimetre
+    # the box is two planes, not a solid: check nothing went into it. The wheels (the body
+    # origin r_wh = 0.17 m inside their rims) below the top stay in front of the side ...
+    low = [p for p in r.trace.p_true if p[2] < 0.5 + 0.17]
+    assert max(p[0] for p in low) < 3.0 - 0.17 + 0.005
+    # ... and the held object (its base rest_height_m under the grasp point) over the top
+    # stays above it
+    held = [tip for t, tip in zip(r.trace.t, r.trace.tip_true, strict=True)
+            if obj.grasped_at_s <= t < obj.released_at_s and 3.0 - 0.02 <= tip[0] <= 3.5]
+    assert held and min(tip[2] for tip in held) - obj.spec.rest_height_m > 0.5
     assert m["mission_track_error_avg_m"] < 0.02 and m["mission_track_error_max_m"] < 0.05
     assert m["arm_moving_s"] > 1.0 and m["arm_moving_track_error_avg_m"] < 0.02
 
