@@ -64,6 +64,19 @@ class Faults:
             return dataclasses.replace(msg, p_w=(p[0], bad, p[2]))
         return msg
 
+    def wrap_sensors(self, imu, mocap) -> None:
+        """For the HIL dry run, whose peers sample the sensor models themselves: IMU samples
+        through `imu` (None: not sent) and mocap poses through `mocap`."""
+        imu_sample, mocap_sample = imu.sample, mocap.sample
+        if self.imu_stalls or self.imu_corrupt:
+            imu.sample = lambda t_ns, veh: self.imu(imu_sample(t_ns, veh))
+        if self.mocap_corrupt:
+            def pose(t_ns, veh):
+                m = mocap_sample(t_ns, veh)
+                return None if m is None else self.mocap(m)
+
+            mocap.sample = pose
+
     def tick_stalled(self, t_ns: int) -> bool:
         if _inside(self.tick_stalls, t_ns):
             self.injected["ticks_skipped"] += 1

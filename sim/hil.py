@@ -29,6 +29,7 @@ import numpy as np
 
 from servo_driver.servos import Joint
 from sim.arm import SimArm
+from sim.faults import Faults
 from sim.fcu import Fcu
 from sim.noise import Normals, Uniforms
 from sim.peers.natnet_server import MocapStreamer, NatNetServer
@@ -75,6 +76,7 @@ class HilSim:
         # far more than any run lasts: the mocap model places its per-minute occlusions over it
         self.mocap = Mocap(prof.mocap, Normals(r_mocap), Uniforms(r_mocap), 24 * 3600.0, body)
         self.streamer = MocapStreamer(self.natnet, self.mocap)
+        Faults(prof.faults).wrap_sensors(self.imu, self.mocap)  # scripted faults, if any
         self.servo = (ServoPeer(self.arm, servo_joints, servo_gripper,
                                 gripper_open_rad=comp.arm_control.gripper_open,
                                 gripper_closed_rad=comp.arm_control.gripper_closed,

@@ -548,8 +548,9 @@ class Pipeline:
                             "the last setpoint)", always=True)
         else:
             self.aerial.reset()  # its integrators ran on the frozen estimate
-            self.diags.note(t_ns, "imu_back", "px4.imu", "IMU samples again: the estimator "
-                            "restarts from the next mocap pose", always=True)
+            self.diags.note(t_ns, "imu_back", "px4.imu", "IMU samples again (after a gap of "
+                            "over 0.2 s the estimator restarts from the next mocap pose)",
+                            always=True)
 
     def _blind_setpoint(self, hdr: Header, mode: str) -> AttitudeSetpoint:
         """Without the IMU the companion knows neither its attitude rates nor its velocity, but

@@ -43,6 +43,12 @@ _MEAS_IDX = (0, 1, 2, 6, 7, 8)  # error-state components the mocap pose observes
 _MEAS_COLS = np.array(_MEAS_IDX, dtype=np.intp)
 
 
+# An IMU gap this long is a stall: one sample integrated across it would cost more than a restart
+# from the next mocap pose (0.2 s at 1 m/s^2 of unmodelled acceleration: 2 cm, 0.2 m/s). Shorter
+# gaps (a loaded host, a burst on the link) are integrated across as any sample is.
+_STALL_NS = 200_000_000
+
+
 def _flat(rows_cols: list[tuple[int, int]]) -> np.ndarray:
     return np.array([r * 15 + c for r, c in rows_cols], dtype=np.intp)
 
@@ -68,7 +74,7 @@ class EkfCounters:
     imu_rejected: int = 0  # IMU samples non-finite or not newer than the previous one
     resets: int = 0  # pose reset to the measurement after gating for `mocap_timeout_s`
     decimated: int = 0  # skipped: closer to the previous fused sample than 1/mocap_fuse_hz
-    imu_stalls: int = 0  # IMU silent beyond `max_extrapolation_s`: prediction restarted
+    imu_stalls: int = 0  # IMU silent for more than 0.2 s: prediction restarted (`_STALL_NS`)
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -285,7 +291,7 @@ class Ekf:
             return
         if t <= self._t_ns:  # only right after initialising from a pose newer than the IMU
             return
-        if t - self._t_ns > self._max_extrap_ns:
+        if t - self._t_ns > _STALL_NS:
             self._restart_after_stall(t, g, a, period)
             return
         self._step(t, g, a, period)
@@ -487,7 +493,7 @@ class Ekf:
         return self._initialised and t_ns - self._t_ns > self._max_extrap_ns
 
     def _restart_after_stall(self, t: int, g, a, period: int) -> None:
-        """The IMU was silent for longer than the estimate may extrapolate. Integrating one
+        """The IMU was silent for longer than `_STALL_NS`. Integrating one
         sample across the gap would throw position and velocity off by v*gap + a*gap^2/2, so
         nothing is integrated across it: the state restarts at `t` with the pose it had, no
         velocity, the biases kept, and position, velocity and attitude uncertain enough that

@@ -82,6 +82,7 @@ class Service:
         self.systemd = Notifier()
         self.ticks = 0
         self.overruns = 0
+        self._overrun_warned_ns = -1_000_000_000_000
         self.last_out: Outputs | None = None
         # timing of the live loop, for `benchmarks/live_io.py` and the shutdown summary
         self.setpoint_sent_ns: collections.deque[int] = collections.deque(maxlen=200_000)
@@ -167,7 +168,9 @@ class Service:
             header=Header(stamp_ns=t, recv_ns=t, seq=self.overruns, source="service"),
             kind="tick_overrun", detail=f"tick loop {late_ns * 1e-6:.1f} ms behind: the missed "
             "ticks are not run, the schedule restarts from now", count=self.overruns), t)
-        log.warning("tick overrun %d: %.1f ms behind", self.overruns, late_ns * 1e-6)
+        if t - self._overrun_warned_ns >= 1_000_000_000:  # stderr at most once a second
+            self._overrun_warned_ns = t
+            log.warning("tick overrun %d: %.1f ms behind", self.overruns, late_ns * 1e-6)
 
     # ------------------------------------------------------------------------------ lifecycle
     async def _until(self, cond, timeout_s: float, what: str) -> None:

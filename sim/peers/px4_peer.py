@@ -443,6 +443,8 @@ class Px4Peer:
     def _emit_one(self, msgid: int, now_ns: int, veh: Vehicle) -> None:
         if msgid == mav.MAVLINK_MSG_ID_HIGHRES_IMU:
             s = self.imu.sample(now_ns, veh)
+            if s is None:  # a scripted IMU stall (sim.faults.imu_stalls)
+                return
             tu = now_ns // 1000
             self.imu_sent.append((tu, s))
             g, a = s.gyro_b, s.accel_b

@@ -8,6 +8,7 @@ differs from run to run).
 """
 
 import contextlib
+import math
 import os
 import signal
 import socket
@@ -97,11 +98,11 @@ def test_hil_dry_run_flies_like_lockstep(tmp_path):
         assert hil[key] <= 1.5 * lock[key] + 0.001, (key, hil, lock[key])
 
 
-def _sim_serve(tmp_path, px4, cmd, data, name):
+def _sim_serve(tmp_path, px4, cmd, data, name, *extra):
     link = str(tmp_path / f"servo-{name}")
     sim = subprocess.Popen(
         [sys.executable, "-m", "sim", "serve", "--scenario", "waypoint-box", "--seed", "3",
-         "--set", MISSION, "--px4-url", f"udpout:127.0.0.1:{px4}",
+         "--set", MISSION, *extra, "--px4-url", f"udpout:127.0.0.1:{px4}",
          "--natnet-command-port", str(cmd), "--natnet-data-port", str(data),
          "--servo-link", link, "--duration", "90"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -173,3 +174,36 @@ def test_kill_9_in_flight_then_the_restarted_service_recovers_its_log_and_flies(
     assert len(ev) == 1 and str(first) in ev[0].detail
     done = [m.mode for _t, _s, m in read_log(second, topics={"/out/mode_event"})]
     assert done[-1] == "landing" and "aerial" in done
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_nan_imu_over_the_wire_is_refused_and_the_flight_goes_on(tmp_path):
+    """`sim serve` puts NaN in the accelerometer of HIGHRES_IMU for 30 ms of every second
+    (sim.faults.imu_corrupt): the PX4 adapter counts them, the core refuses them (logged,
+    per source), no NaN reaches a setpoint, and the mission completes."""
+    from companion.logging.reader import read_log
+    from companion.msgs import AttitudeSetpoint
+
+    px4, cmd, data = _free_udp_ports(3)
+    windows = ",".join(f"[{t},0.03]" for t in range(2, 120))
+    log = tmp_path / "nan.mcap"
+    sim, link = _sim_serve(tmp_path, px4, cmd, data, "nan",
+                           "--set", f"sim.faults.imu_corrupt=[{windows}]")
+    try:
+        run = subprocess.run(_companion(px4, cmd, data, link, log), capture_output=True,
+                             text=True, timeout=150)
+    finally:
+        sim.terminate()
+        sim.communicate(timeout=30)
+    text = run.stdout + run.stderr
+    assert run.returncode == 0 and "mission complete" in text, text
+    diags = [m for _t, _s, m in read_log(log, topics={"/out/diag"})]
+    rejected = [d for d in diags if d.kind == "input_rejected"]
+    assert rejected and {d.source for d in rejected} == {"px4.imu"}
+    assert rejected[-1].count > 20 and "not three finite numbers" in rejected[0].detail
+    # (a host this loaded may stretch one of the gaps past the 50 ms extrapolation limit: an
+    # IMU stall then, ridden out as in the lockstep test; not asserted either way)
+    for _t, _s, sp in read_log(log, topics={"/out/setpoint"}):
+        assert isinstance(sp, AttitudeSetpoint)
+        assert all(math.isfinite(x) for x in (*sp.q_wb, sp.thrust))
