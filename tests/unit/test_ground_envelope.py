@@ -8,12 +8,11 @@ import orjson
 import pytest
 
 from companion.adapters.zenoh.commands import Envelope
-from companion.core.missions import parse_tasks
-from companion.msgs import MissionCommand
 from companion.config.params import CompanionConfig
 from companion.config.schema import ConfigError, load
+from companion.core.missions import parse_tasks
 from companion.modes import manager as modes
-from companion.msgs import Header, ModeRequest
+from companion.msgs import Header, MissionCommand, ModeRequest
 
 HDR = Header(stamp_ns=1, recv_ns=1, seq=1, source="ground")
 
