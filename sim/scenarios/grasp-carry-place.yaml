@@ -20,9 +20,10 @@ companion:
   arm: {gripper_servo_id: 5}
   # the roll is straight up: the LOS heading law (eq. 17) only steers while its target is
   # 5 cm or more ahead (a steady 0.1 m/s roll). With the default 1 cm, as the reference stops
-  # at the top the target closes in on the vehicle, a few millimetres of sideways error swing
-  # the heading setpoint to ~16 deg, the normal force it needs follows, and one wheel
-  # unloaded and left the side (seed 0)
+  # at the top the target closes in on the vehicle and a few millimetres of sideways error
+  # swing the heading setpoint by 8-16 deg, the normal force it needs following: in a first
+  # layout of this scenario (the box 1.5 m closer) one wheel unloaded and the vehicle left
+  # the side (seed 0); in this one all 10 seeds pass with 1 cm too, the swing up to ~8 deg
   terrestrial: {los_min_dist_m: 0.05}
   surfaces:
     - {name: box-side, point_w: [3.0, 0.0, 0.25], inclination_deg: 90, azimuth_deg: 180}
