@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from companion.core.inputs import problem
+from companion.core.inputs import plausible, problem
 from companion.msgs import AttitudeSetpoint, Diagnostic, Header, InputMsg, JointGoals
 
 REPEAT_NS = 1_000_000_000  # a fault that persists is logged again at most once a second
@@ -53,7 +53,7 @@ def admit(t_ns: int, inputs: Sequence[InputMsg], diags: Diagnostics) -> list[Inp
     """The inputs the core may use; the others counted per source and logged."""
     ok = []
     for m in inputs:
-        why = problem(m)
+        why = None if plausible(m) else problem(m)
         if why is None:
             ok.append(m)
         else:
