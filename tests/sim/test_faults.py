@@ -14,6 +14,7 @@ import yaml
 from companion.app import run_sim
 from companion.logging.reader import read_log
 from companion.msgs import AttitudeSetpoint, Diagnostic, JointGoals, StateEstimate
+from companion.replay import replay
 
 
 def scenario(tmp_path, name: str, duration_s: float, sim: dict, mission=None, base=None) -> str:
@@ -83,6 +84,8 @@ def test_imu_stall_flies_blind_then_restarts_the_estimator(tmp_path):
     late = t > 8.0  # the mission is flown again, and the estimate is right again
     assert np.abs(tr["p_true"][late] - tr["p_est"][late]).max() < 0.01
     assert np.abs(tr["p_true"][late] - np.array([0, 0, 1])).max() < 0.1
+    rep = replay(log)  # the log holds what the core saw: the stall replays exactly
+    assert rep.mismatches == 0 and rep.missing_inputs == 0, rep.first
 
 
 @pytest.mark.slow
@@ -142,6 +145,9 @@ def test_corrupt_inputs_are_refused_counted_per_source_and_never_reach_the_outpu
     tr = out.result.trace.arrays()
     assert np.isfinite(tr["p_est"][tr["t"] > 0.1]).all()
     assert tr["p_true"][:, 2].min() > 0.6
+    rep = replay(log)  # the refused inputs are logged too: refused again, diagnostics equal
+    assert rep.mismatches == 0 and rep.missing_inputs == 0, rep.first
+    assert rep.per_topic.get("/out/diag", 0) == len(diags(log))
 
 
 # ------------------------------------------------------------------------------ mocap
