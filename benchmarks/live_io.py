@@ -9,7 +9,10 @@ the servo pty); the real service (`companion.service.runtime.Service`, the same 
 is measured inside the service: socket arrival of the newest pose a tick consumed (its
 `recv_ns`) to the return of the `sendto` of that tick's SET_ATTITUDE_TARGET. Peer in the same
 run: the pipeline step's own compute time, i.e. how much of the latency is the core and how
-much the scheduling (at most one tick period, 4 ms, by design). CPU: this process's user+system
+much the scheduling (with `--set live.tick.trigger=timer`, the fixed grid: up to one tick
+period, 4 ms, of waiting; with the default mocap trigger the pose starts the tick).
+Jitter: the setpoint intervals' deviation from their median (the tick period on the timer,
+the mocap's period with the mocap trigger). CPU: this process's user+system
 time over the flight (the MCAP log process is separate and not included).
 Goals: mocap_to_setpoint_p99_ms < 3, cpu_core_frac < 0.3.
 """
@@ -76,8 +79,10 @@ async def fly(cfg: CompanionConfig, log: Path, seconds: float) -> dict:
     sent = np.array(svc.setpoint_sent_ns, dtype=np.int64)
     svc.stop.set()
     await run
-    period_ms = cfg.tick_period_ns * 1e-6
-    jitter = np.abs(np.diff(sent) * 1e-6 - period_ms)
+    # jitter about the stream's own median interval: the tick_hz period on the timer, the
+    # mocap's period when poses trigger the ticks
+    interval = np.diff(sent) * 1e-6
+    jitter = np.abs(interval - np.median(interval))
     cpu = (r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime) / (w1 - w0)
     return {
         "mocap_to_setpoint_p50_ms": pct(lat, 50), "mocap_to_setpoint_p99_ms": pct(lat, 99),
@@ -85,7 +90,8 @@ async def fly(cfg: CompanionConfig, log: Path, seconds: float) -> dict:
         "setpoint_rate_hz": (len(sent) - 1) / ((sent[-1] - sent[0]) * 1e-9),
         "cpu_core_frac": cpu, "tick_compute_p50_ms": pct(np.array(compute) * 1e-6, 50),
         "tick_compute_p99_ms": pct(np.array(compute) * 1e-6, 99),
-        "overruns": svc.overruns, "seconds": seconds,
+        "overruns": svc.overruns, "seconds": seconds, "trigger": cfg.live.tick.trigger,
+        "ticks_by_pose_frac": svc.ticker.by_pose / max(1, svc.ticker.ticks),
         "core_share_of_latency_p50": pct(np.array(compute) * 1e-6, 50) / pct(lat, 50),
     }
 
@@ -96,6 +102,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--no-servo", action="store_true",
                     help="without the servo bus thread (to see its share of the GIL)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[],
+                    metavar="KEY=VALUE", help="a companion parameter, e.g. live.tick.trigger=timer")
     a = ap.parse_args()
     px4, cmd, data = _ports(3)
     with tempfile.TemporaryDirectory() as d:
@@ -115,7 +123,7 @@ def main() -> None:
             for ov in (mission, f"live.px4.url=udpin:127.0.0.1:{px4}",
                        f"live.mocap.command_port={cmd}", f"live.mocap.data_port={data}",
                        f"live.servo.port={link}", "live.land_wait_s=0.2",
-                       f"live.use_servo_bus={str(not a.no_servo).lower()}"):
+                       f"live.use_servo_bus={str(not a.no_servo).lower()}", *a.overrides):
                 apply_override(raw, ov)
             res = asyncio.run(fly(load(CompanionConfig, raw), Path(d) / "b.mcap", a.seconds))
         finally:

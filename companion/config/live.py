@@ -31,12 +31,38 @@ class MocapConfig:
 
 
 @config
+class TickConfig:
+    """When the live service ticks. The latency that matters is the newest mocap pose's age when
+    its setpoint leaves: on a fixed grid a 240 Hz pose waits 0-4 ms (its phase drifts through the
+    250 Hz grid), so by default the tick is triggered by the pose itself, with the drift-free
+    `tick_hz` grid as the fallback when poses stop (the EKF coasts on the IMU)."""
+
+    trigger: str = param("mocap", "", choices=("mocap", "timer"),
+                         desc="mocap: tick on each fresh pose of the EKF's body, within "
+                         "min/max_interval_s; timer: the fixed tick_hz grid only")
+    min_interval_s: float = param(0.002, "s", 0.0005, 0.004,
+                                  "mocap trigger: no two ticks closer than this (a burst of "
+                                  "poses after a stall is one tick; bounds the controllers' dt)")
+    max_interval_s: float = param(0.006, "s", 0.004, 0.05,
+                                  "mocap trigger: no fresh pose this long after a tick: tick "
+                                  "anyway, then on the tick_hz grid until poses return (set "
+                                  "about 1.5 mocap periods)")
+
+    def check(self) -> list[str]:
+        if not self.min_interval_s < self.max_interval_s:
+            return [f"min_interval_s ({self.min_interval_s}) must be below max_interval_s "
+                    f"({self.max_interval_s})"]
+        return []
+
+
+@config
 class LiveConfig:
     px4: Px4Config = section(Px4Config, "PX4 link")
     mocap: MocapConfig = section(MocapConfig, "OptiTrack NatNet")
     use_servo_bus: bool = param(True, "", desc="drive the arm's servo bus (false: no arm I/O)")
     servo: ServoBusConfig = section(ServoBusConfig, "the arm's servo bus")
     ground: GroundLinkConfig = section(GroundLinkConfig, "the Zenoh ground link")
+    tick: TickConfig = section(TickConfig, "when the live service ticks")
     estimator_timeout_s: float = param(20.0, "s", 1.0, 600.0,
                                        "give up if the estimator is not healthy by then")
     control_lost_abort_s: float = param(3.0, "s", 0.1, 60.0,

@@ -4,9 +4,10 @@
       -> stream hold setpoints -> arm -> offboard -> fly the mission -> land -> disarm -> exit
 
 asyncio lives here and in the adapters only. One reader task per source puts messages in the
-mailbox (and the log); one tick task with drift-free deadlines (next += period; an overrun is
-counted and the schedule restarts from now, never caught up in a burst) drains the mailbox,
-steps the `Pipeline` and hands its outputs to the sinks; the flight task walks the lifecycle.
+mailbox (and the log); the `Ticker` (`ticker.py`) runs each tick when a fresh mocap pose
+arrives, or on its drift-free timer when none does (live.tick), and the tick drains the
+mailbox, steps the `Pipeline` and hands its outputs to the sinks; the flight task walks the
+lifecycle.
 The first SIGTERM/SIGINT ends the flight safely (arm to its failsafe pose through the pipeline,
 PX4 told to land, the log flushed) within `shutdown_grace_s`; a second one forces the exit.
 """
@@ -37,6 +38,7 @@ from companion.modes import manager as modes
 from companion.msgs import Header, InputMsg, MocapPose, ModeRequest, Outputs, ServiceEvent
 from companion.service.recovery import recover_logs, torn_logs
 from companion.service.systemd import Notifier
+from companion.service.ticker import Ticker
 
 log = logging.getLogger("companion.service")
 
@@ -80,9 +82,17 @@ class Service:
         self.recovered = recover_logs(torn, self.log, self.clock)
         self.stop = asyncio.Event()
         self.systemd = Notifier()
-        self.ticks = 0
-        self.overruns = 0
         self._overrun_warned_ns = -1_000_000_000_000
+        tk = live.tick
+        self.ticker = Ticker(self.clock, self._tick, period_ns=cfg.tick_period_ns,
+                             trigger=tk.trigger, min_interval_ns=round(tk.min_interval_s * 1e9),
+                             max_interval_ns=round(tk.max_interval_s * 1e9),
+                             on_overrun=self._overrun)
+        self._body = cfg.ekf.mocap_body_id
+        self._forward = live.px4.forward_mocap
+        wd = self.systemd.watchdog_period_s
+        self._wd_ns = None if wd is None else round(wd * 1e9)
+        self._wd_next = 0
         self.last_out: Outputs | None = None
         # timing of the live loop, for `benchmarks/live_io.py` and the shutdown summary
         self.setpoint_sent_ns: collections.deque[int] = collections.deque(maxlen=200_000)
@@ -93,8 +103,14 @@ class Service:
     def _put(self, msg: InputMsg) -> None:
         self.mailbox.put(msg)
         self.log.write(msg, msg.header.recv_ns)
-        if isinstance(msg, MocapPose) and msg.valid and self.cfg.live.px4.forward_mocap:
-            self.px4.send_mocap(msg)
+        if type(msg) is MocapPose and msg.valid:
+            # one datagram to PX4 for the pose's ODOMETRY and the setpoint of the tick it
+            # triggers (PX4 parses both at once; one sendto instead of two)
+            with self.px4.batch():
+                if self._forward:
+                    self.px4.send_mocap(msg)
+                if msg.body_id == self._body:
+                    self.ticker.on_pose()
 
     def _sink(self, out: Outputs, t_ns: int) -> None:
         if out.setpoint is not None:
@@ -129,40 +145,37 @@ class Service:
         self._stop_reason = reason
         self.stop.set()
 
+    def _tick(self, t: int) -> None:
+        """One tick at `t` (called by the `Ticker`): drain, step, hand the outputs on."""
+        inputs = self.mailbox.drain(t)
+        out = self.pipeline.step(t, inputs)
+        self.last_out = out
+        self._sink(out, t)
+        sent = self.clock.now_ns()
+        if out.setpoint is not None:
+            self.setpoint_sent_ns.append(sent)
+            # how long the freshest pose waited: arrival on the socket to setpoint on the wire
+            for m in reversed(inputs):
+                if type(m) is MocapPose:
+                    self.mocap_to_setpoint_ns.append(sent - m.header.recv_ns)
+                    break
+        if self._wd_ns is not None and sent >= self._wd_next:  # a stalled loop starves it
+            self.systemd.watchdog()
+            self._wd_next = sent + self._wd_ns
+
+    @property
+    def ticks(self) -> int:
+        return self.ticker.ticks
+
+    @property
+    def overruns(self) -> int:
+        return self.ticker.overruns
+
     async def _tick_loop(self) -> None:
-        period = self.cfg.tick_period_ns
-        now = self.clock.now_ns
-        nxt = now()
-        wd = self.systemd.watchdog_period_s
-        wd_ns = None if wd is None else round(wd * 1e9)
-        wd_next = nxt
-        while True:
-            t = now()
-            if t < nxt:
-                await asyncio.sleep((nxt - t) * 1e-9)
-                t = now()
-            inputs = self.mailbox.drain(t)
-            out = self.pipeline.step(t, inputs)
-            self.last_out = out
-            self._sink(out, t)
-            sent = now()
-            if out.setpoint is not None:
-                self.setpoint_sent_ns.append(sent)
-                # how long the freshest pose waited: arrival on the socket to setpoint on the wire
-                poses = [m for m in inputs if isinstance(m, MocapPose)]
-                if poses:
-                    self.mocap_to_setpoint_ns.append(sent - poses[-1].header.recv_ns)
-            self.ticks += 1
-            if wd_ns is not None and sent >= wd_next:  # fed by the loop: a stall starves it
-                self.systemd.watchdog()
-                wd_next = sent + wd_ns
-            nxt += period
-            if (late := now() - nxt) > period:  # a whole period late: count it, do not burst
-                self._overrun(late)
-                nxt = now() + period
+        await self.ticker.run()
 
     def _overrun(self, late_ns: int) -> None:
-        self.overruns += 1
+        """Called by the `Ticker` on each overrun it counts."""
         t = self.clock.now_ns()
         self.log.write(ServiceEvent(
             header=Header(stamp_ns=t, recv_ns=t, seq=self.overruns, source="service"),
@@ -252,7 +265,7 @@ class Service:
             readers.append(asyncio.create_task(self.servo.run(self._put), name="servo"))
         if self.ground is not None:
             readers.append(asyncio.create_task(self.ground.run(self._put), name="ground"))
-        ticker = asyncio.create_task(self._tick_loop(), name="tick")
+        ticker = asyncio.create_task(self.ticker.run(), name="tick")
         self.systemd.ready(f"flying {len(self.cfg.mission)} tasks; log {self.log_path}")
         code = 0
         try:

@@ -26,6 +26,7 @@ from companion.adapters.px4 import (
     LinkLost,
     Px4Link,
     SetpointsNotStreaming,
+    fastmav,
     preflight,
 )
 from companion.adapters.px4.link import mavlink2
@@ -416,10 +417,62 @@ def test_stream_parser_finds_every_frame_between_junk_however_it_is_split(order,
             pos = cut
     kinds = []
     for m in got:
-        t = m.get_type()
-        kinds.append(int(m.xacc) if t == "HIGHRES_IMU" else 3 if t == "HEARTBEAT" else 4)
+        if type(m) is tuple:  # the hot streams come out as (msgid, sysid, compid, values)
+            assert m[0] == mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU
+            kinds.append(int(m[3][fastmav.HIGHRES_IMU.index("xacc")]))
+            continue
+        kinds.append(3 if m.get_type() == "HEARTBEAT" else 4)
     assert kinds == want
     assert c["bad_crc"] == c["malformed"] == 0
+
+
+# ------------------------------------------------------------------------------ fastmav
+_f32 = st.floats(-1e6, 1e6, width=32)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(min_size=0, max_size=128), st.integers(0, 255))
+def test_fast_crc_is_mavlinks_x25(data, extra):
+    from pymavlink.generator.mavcrc import x25crc_slow  # the reference, byte by byte
+
+    assert fastmav.x25crc(data + bytes((extra,))) == x25crc_slow(data + bytes((extra,))).crc
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.lists(_f32, min_size=8, max_size=8), st.integers(0, 255),
+       st.integers(1, 255), st.integers(0, 255))
+def test_fast_setpoint_and_odometry_frames_are_pymavlinks_bytes(t, v, seq, sysid, mask):
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=191)
+    mav.seq = seq
+    ref = mavlink2.MAVLink_set_attitude_target_message(t, 1, 1, mask, v[:4], v[4], v[5], v[6],
+                                                      v[7]).pack(mav)
+    assert fastmav.encode(fastmav.SET_ATTITUDE_TARGET, seq, sysid, 191, t, *v[:4], v[4], v[5],
+                          v[6], v[7], 1, 1, mask) == ref
+    cov = [float(i) * v[0] for i in range(21)]
+    vcov = [math.nan] + [0.0] * 20
+    ref = mavlink2.MAVLink_odometry_message(t, 1, 8, v[0], v[1], v[2], v[3:7], *([v[7]] * 6),
+                                            cov, vcov, 2, 1, 100).pack(mav)
+    got = fastmav.encode(fastmav.ODOMETRY, seq, sysid, 191, t, v[0], v[1], v[2], *v[3:7],
+                         *([v[7]] * 6), *cov, *vcov, 1, 8, 2, 1, 100)
+    assert got == ref
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**63), st.lists(_f32, min_size=13, max_size=13), st.integers(0, 0xFFFF))
+def test_fast_imu_decode_is_pymavlinks(t, v, fields):
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    m = mavlink2.MAVLink_highres_imu_message(t, *v, fields, 0)
+    frame = m.pack(mav)
+    c = dict.fromkeys(("bad_crc", "malformed", "truncated", "wrong_version", "junk_bytes",
+                       "unknown_msgid"), 0)
+    (got,) = FrameParser(mavlink2.MAVLink(None), c).feed(frame)
+    ref = mavlink2.MAVLink(None).decode(bytearray(frame))
+    assert got[:3] == (105, 1, 1)
+    assert got[3] == tuple(getattr(ref, f) for f in fastmav.HIGHRES_IMU.fields)
+    bad = bytearray(frame)
+    bad[12] ^= 0x40  # a flipped payload bit: the CRC must catch it
+    assert FrameParser(mavlink2.MAVLink(None), c).feed(bytes(bad)) == []
+    assert c["bad_crc"] >= 1  # (and the resync may try once more inside the frame)
 
 
 # ------------------------------------------------------------------------------ mocap, params

@@ -36,7 +36,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from companion.adapters.ports import Put  # noqa: E402
-from companion.adapters.px4 import frames  # noqa: E402
+from companion.adapters.px4 import fastmav, frames  # noqa: E402
 from companion.core.clock import Clock, MonotonicClock  # noqa: E402
 from companion.core.inputs import problem  # noqa: E402
 from companion.msgs import (  # noqa: E402
@@ -55,6 +55,9 @@ PX4_SUB_AUTO_LAND = 6
 
 _V1, _V2 = 0xFE, 0xFD
 _MSG_HIGHRES_IMU = mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU
+_FAST_RX = fastmav.FAST_RX
+_NAMES = {lay.msgid: lay.name for lay in _FAST_RX.values()}
+_VEL_COV_UNKNOWN = (math.nan,) + (0.0,) * 20
 _MSG_ATTITUDE_QUATERNION = mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
 
 #: stream -> rate we ask PX4 for (Hz)
@@ -93,7 +96,9 @@ class SetpointsNotStreaming(Px4Error):
 
 # ---------------------------------------------------------------------------------- framing
 class FrameParser:
-    """Bytes -> pymavlink messages, dropping and counting what is not a good MAVLink 2 frame.
+    """Bytes -> messages, dropping and counting what is not a good MAVLink 2 frame. The hot
+    streams (`fastmav.FAST_RX`) come out as tuples (msgid, sysid, compid, payload values in wire
+    order), everything else as pymavlink messages.
 
     `feed(data, datagram=True)`: `data` is a whole datagram; a frame cut at its end is counted
     as truncated and discarded (MAVLink over UDP never splits a frame across datagrams), so it
@@ -130,6 +135,16 @@ class FrameParser:
                     c["malformed"] += 1
                     i += 1
                     continue
+                fast = _FAST_RX.get(buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16))
+                if fast is not None and not iflags:  # the hot streams: one struct call
+                    vals = fastmav.decode_payload(fast, buf, i, buf[i + 1])
+                    if vals is None:
+                        c["bad_crc"] += 1
+                        i += 1
+                        continue
+                    out.append((fast.msgid, buf[i + 5], buf[i + 6], vals))
+                    i += total
+                    continue
             elif b == _V1:
                 if n - i < 8:
                     break
@@ -152,6 +167,11 @@ class FrameParser:
                 c["wrong_version"] += 1
             elif isinstance(m, mavlink2.MAVLink_unknown):
                 c["unknown_msgid"] += 1
+            elif m.id in _FAST_RX:  # signed: pymavlink checked it, hand on the same tuple
+                fast = _FAST_RX[m.id]
+                payload = bytes(m.get_payload()).ljust(fast.size, b"\0")[: fast.size]
+                h = m.get_header()
+                out.append((m.id, h.srcSystem, h.srcComponent, fast.struct.unpack(payload)))
             else:
                 out.append(m)
         if datagram:
@@ -352,6 +372,22 @@ _COUNTERS = (
 _INVALID = {ImuSample: "imu_invalid", AttitudeSample: "attitude_invalid"}
 
 
+class _Batch:
+    __slots__ = ("link",)
+
+    def __init__(self, link: Px4Link):
+        self.link = link
+
+    def __enter__(self) -> None:
+        self.link._batch_depth += 1
+
+    def __exit__(self, *exc) -> None:
+        link = self.link
+        link._batch_depth -= 1
+        if link._batch_depth == 0:
+            link._flush()
+
+
 class Px4Link:
     """`FcuLink` on pymavlink. `await link.run(put)` must be running for anything to arrive;
     commands and sends are called from the same event loop.
@@ -393,9 +429,9 @@ class Px4Link:
         self._parser = FrameParser(self._mav, self._c)
         self._tx = None
         self._put: Put | None = None
+        self._fast_handlers: dict[int, Callable] = {  # payload tuples, wire order
+            _MSG_HIGHRES_IMU: self._on_imu, _MSG_ATTITUDE_QUATERNION: self._on_attitude}
         self._handlers: dict[type, Callable] = {
-            mavlink2.MAVLink_highres_imu_message: self._on_imu,
-            mavlink2.MAVLink_attitude_quaternion_message: self._on_attitude,
             mavlink2.MAVLink_heartbeat_message: self._on_heartbeat,
             mavlink2.MAVLink_sys_status_message: self._on_sys_status,
             mavlink2.MAVLink_battery_status_message: self._on_battery,
@@ -427,6 +463,10 @@ class Px4Link:
         self._mocap_last_ns: int | None = None
         self.rx_counts: dict[str, int] = {}
         self._hb_in_chunk = False
+        self._batch_depth = 0
+        self._pending = bytearray()
+        self._pending_frames = 0
+        self._batcher = _Batch(self)
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:
@@ -514,6 +554,22 @@ class Px4Link:
         c["rx_bytes"] += len(data)
         self._hb_in_chunk = False
         for m in self._parser.feed(data, tx is None or tx.datagram):
+            if type(m) is tuple:  # a hot stream, decoded by fastmav
+                msgid, sysid, compid, vals = m
+                if sysid != self.px4_sysid:
+                    c["foreign_sysid"] += 1
+                    continue
+                c["rx_frames"] += 1
+                name = _NAMES[msgid]
+                self.rx_counts[name] = self.rx_counts.get(name, 0) + 1
+                if compid != self.px4_compid:
+                    c["other_component"] += 1
+                    continue
+                try:
+                    self._fast_handlers[msgid](vals, recv_ns)
+                except Exception:  # a handler bug must not kill the reader; counted
+                    c["handler_errors"] += 1
+                continue
             h = m._header
             if h.srcSystem != self.px4_sysid:
                 c["foreign_sysid"] += 1
@@ -555,7 +611,8 @@ class Px4Link:
         if self._put is not None:
             self._put(msg)
 
-    def _on_imu(self, m, recv_ns: int) -> None:
+    def _on_imu(self, v: tuple, recv_ns: int) -> None:
+        """HIGHRES_IMU, wire order: time_usec, xacc, yacc, zacc, xgyro, ygyro, zgyro, ..."""
         self._c["imu"] += 1
         if self.sync.offset_ns is None and self.hold_imu_until_synced:
             # without PX4's clock offset the stamp would be the arrival time, a link latency
@@ -564,22 +621,23 @@ class Px4Link:
             self._c["imu_unsynced_dropped"] += 1
             return
         self._seq["imu"] += 1
-        stamp = self._stamp(m.time_usec * 1000, recv_ns)
+        stamp = self._stamp(v[0] * 1000, recv_ns)
         self._emit(ImuSample(
             header=Header(stamp_ns=stamp, recv_ns=recv_ns, seq=self._seq["imu"],
                           source="px4.imu"),
-            gyro_b=(m.xgyro, -m.ygyro, -m.zgyro),  # FRD -> FLU
-            accel_b=(m.xacc, -m.yacc, -m.zacc)))
+            gyro_b=(v[4], -v[5], -v[6]),  # FRD -> FLU
+            accel_b=(v[1], -v[2], -v[3])))
 
-    def _on_attitude(self, m, recv_ns: int) -> None:
+    def _on_attitude(self, v: tuple, recv_ns: int) -> None:
+        """ATTITUDE_QUATERNION, wire order: time_boot_ms, q1..q4, roll/pitch/yawspeed, ..."""
         self._c["attitude"] += 1
         self._seq["att"] += 1
-        stamp = self._stamp(m.time_boot_ms * 1_000_000, recv_ns)  # PX4 sends ms here
-        q = frames.q_enu_flu_from_ned_frd((m.q1, m.q2, m.q3, m.q4))
+        stamp = self._stamp(v[0] * 1_000_000, recv_ns)  # PX4 sends ms here
+        q = frames.q_enu_flu_from_ned_frd((v[1], v[2], v[3], v[4]))
         self._emit(AttitudeSample(
             header=Header(stamp_ns=stamp, recv_ns=recv_ns, seq=self._seq["att"],
                           source="px4.attitude"),
-            q_wb=q, omega_b=(m.rollspeed, -m.pitchspeed, -m.yawspeed)))
+            q_wb=q, omega_b=(v[5], -v[6], -v[7])))
 
     def _on_heartbeat(self, m, recv_ns: int) -> None:
         if m.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
@@ -697,18 +755,46 @@ class Px4Link:
 
     # ------------------------------------------------------------------ tx
     def _send(self, msg) -> None:
-        tx = self._tx
-        if tx is None:
+        if self._tx is None:
             self._c["tx_no_peer"] += 1
             return
         mav = self._mav
         buf = msg.pack(mav)
         mav.seq = (mav.seq + 1) & 0xFF
-        err = tx.write(buf)
+        self._write(buf)
+
+    def _send_fast(self, layout: fastmav.Layout, *values) -> None:
+        """A hot message encoded by fastmav (values in wire order), sequenced as `_send`."""
+        if self._tx is None:
+            self._c["tx_no_peer"] += 1
+            return
+        mav = self._mav
+        buf = fastmav.encode(layout, mav.seq, mav.srcSystem, mav.srcComponent, *values)
+        mav.seq = (mav.seq + 1) & 0xFF
+        self._write(buf)
+
+    def _write(self, frame: bytes, frames: int = 1) -> None:
+        if self._batch_depth:
+            self._pending += frame
+            self._pending_frames += frames
+            return
+        err = self._tx.write(frame)
         if err is None:
-            self._c["tx_frames"] += 1
+            self._c["tx_frames"] += frames
         else:
-            self._c[err] += 1
+            self._c[err] += frames
+
+    def batch(self) -> _Batch:
+        """`with link.batch():` what is sent inside goes out as one write (one datagram: PX4
+        parses every frame of a datagram, and a sendto costs more than a frame's encoding)."""
+        return self._batcher
+
+    def _flush(self) -> None:
+        if self._pending and self._tx is not None:
+            data, n = bytes(self._pending), self._pending_frames
+            self._pending.clear()
+            self._pending_frames = 0
+            self._write(data, n)
 
     def send_setpoint(self, sp: AttitudeSetpoint) -> None:
         w, x, y, z = sp.q_wb
@@ -720,9 +806,9 @@ class Px4Link:
         thrust = 0.0 if thrust < 0.0 else (1.0 if thrust > 1.0 else thrust)
         q = frames.q_ned_frd_from_enu_flu((w / n, x / n, y / n, z / n))
         now = self.clock.now_ns()
-        self._send(mavlink2.MAVLink_set_attitude_target_message(
-            (now // 1_000_000) & 0xFFFFFFFF, self.px4_sysid, self.px4_compid, 7, q,
-            0.0, 0.0, 0.0, thrust))
+        self._send_fast(fastmav.SET_ATTITUDE_TARGET, (now // 1_000_000) & 0xFFFFFFFF,
+                        q[0], q[1], q[2], q[3], 0.0, 0.0, 0.0, thrust, self.px4_sysid,
+                        self.px4_compid, 7)
         self._c["setpoints_sent"] += 1
         if self._sp_last_ns is None or now - self._sp_last_ns > 500_000_000:
             self._sp_stream_start_ns = now  # a gap PX4 would notice: the pre-stream restarts
@@ -747,16 +833,16 @@ class Px4Link:
             q = frames.q_enu_flu_frd_frd(pose.q_wb)
             frame_id = mavlink2.MAV_FRAME_LOCAL_FRD
         pv, av = self._pos_var, self._att_var
-        cov = [0.0] * 21
-        cov[0] = cov[6] = cov[11] = pv
-        cov[15] = cov[18] = cov[20] = av
-        vel_cov = [math.nan] + [0.0] * 20  # NaN first: velocity unknown
+        # pose covariance: the upper triangle of 6x6, row-major; x, y, z, roll, pitch, yaw
+        # variances at 0, 6, 11, 15, 18, 20; velocity unknown (NaN first)
         nan = math.nan
         # time_usec on OUR clock: PX4 maps it through the offset it learns from our answers
-        self._send(mavlink2.MAVLink_odometry_message(
-            pose.header.stamp_ns // 1000, frame_id, mavlink2.MAV_FRAME_BODY_FRD,
-            p[0], p[1], p[2], q, nan, nan, nan, nan, nan, nan, cov, vel_cov, 0,
-            mavlink2.MAV_ESTIMATOR_TYPE_VISION, 100))
+        self._send_fast(
+            fastmav.ODOMETRY, pose.header.stamp_ns // 1000, p[0], p[1], p[2],
+            q[0], q[1], q[2], q[3], nan, nan, nan, nan, nan, nan,
+            pv, 0.0, 0.0, 0.0, 0.0, 0.0, pv, 0.0, 0.0, 0.0, 0.0, pv, 0.0, 0.0, 0.0,
+            av, 0.0, 0.0, av, 0.0, av, *_VEL_COV_UNKNOWN, frame_id, mavlink2.MAV_FRAME_BODY_FRD,
+            0, mavlink2.MAV_ESTIMATOR_TYPE_VISION, 100)
         self._c["mocap_sent"] += 1
 
     # ------------------------------------------------------------------ commands
