@@ -1,7 +1,7 @@
 """`sim` command line: the simulator's peers for the HIL dry run.
 
     sim serve [--scenario NAME] [--seed N] [--px4-url URL] [--servo-link PATH] [--duration S]
-              [--truth FILE.npz]
+              [--truth FILE.npz] [--fault KIND:START:DURATION]
 
 Runs the scenario's plant in real time behind a PX4-like MAVLink endpoint, a NatNet server and
 the servo bus on a pseudo-terminal; `companion run --config configs/hil.yaml --scenario NAME`
@@ -33,6 +33,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="symlink to the servo bus pseudo-terminal")
     s.add_argument("--duration", type=float, default=None, help="s; default: until a signal")
     s.add_argument("--truth", help="write the truth trace here (npz) at exit, for the metrics")
+    s.add_argument("--fault", dest="faults", action="append", default=[],
+                   metavar="KIND:START:DURATION",
+                   help="px4-silent or mocap-dark, START s after PX4 first enters offboard, "
+                   "for DURATION s (repeatable)")
     a = ap.parse_args(argv)
     from sim.hil import serve
     from sim.scenario import load_scenario
@@ -42,11 +46,31 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"sim: configuration refused: {e}", file=sys.stderr)
         return 2
+    try:
+        faults = tuple(_fault(f) for f in a.faults)
+    except ValueError as e:
+        print(f"sim: {e}", file=sys.stderr)
+        return 2
     sim = serve(sc, a.seed, px4_url=a.px4_url, servo_link=a.servo_link, duration_s=a.duration,
                 truth_path=a.truth, natnet_command_port=a.natnet_command_port,
-                natnet_data_port=a.natnet_data_port)
+                natnet_data_port=a.natnet_data_port, faults=faults)
     print(f"sim serve: {sim.steps} steps, {sim.skipped_steps} skipped", flush=True)
     return 0
+
+
+def _fault(spec: str) -> tuple[str, float, float]:
+    from sim.hil import FAULT_KINDS
+
+    kind, _, rest = spec.partition(":")
+    start, _, dur = rest.partition(":")
+    try:
+        out = (kind, float(start), float(dur))
+    except ValueError:
+        raise ValueError(f"--fault {spec!r}: KIND:START:DURATION, e.g. px4-silent:3:2") from None
+    if kind not in FAULT_KINDS or out[1] < 0 or out[2] <= 0:
+        raise ValueError(f"--fault {spec!r}: KIND one of {FAULT_KINDS}, START >= 0, "
+                         "DURATION > 0")
+    return out
 
 
 if __name__ == "__main__":

@@ -12,6 +12,11 @@ The companion's live service (`companion run --config configs/hil.yaml`) connect
 the robot. Simulation time is monotonic time since start, so the truth it records (`--truth`)
 lines up with the companion's log stamps for the metrics.
 
+Faults (`--fault KIND:START:DURATION`, seconds after PX4 first enters offboard, i.e. into the
+flight): `px4-silent` cuts the PX4 peer's wire both ways (nothing sent, everything received
+dropped: PX4's own offboard-loss failsafe runs), `mocap-dark` stops the NatNet frames (Motive
+stopped or its network down). Real silences of the UDP peers, for the link-loss dry runs.
+
 One asyncio loop: the physics runs in steps due by the clock (catching up at most
 `MAX_CATCHUP_S` after a host stall, the rest skipped and counted), the NatNet command port on the
 same loop, the servo emulator in its own thread.
@@ -33,7 +38,7 @@ from sim.faults import Faults
 from sim.fcu import Fcu
 from sim.noise import Normals, Uniforms
 from sim.peers.natnet_server import MocapStreamer, NatNetServer
-from sim.peers.px4_peer import Px4Peer
+from sim.peers.px4_peer import MAIN_OFFBOARD, Px4Peer
 from sim.peers.servo_peer import ServoPeer
 from sim.scenario import Scenario
 from sim.sensors import Imu, Link, Mocap, Px4Attitude
@@ -41,6 +46,7 @@ from sim.truth import draw_truth
 from sim.vehicle import Vehicle
 
 MAX_CATCHUP_S = 0.05
+FAULT_KINDS = ("px4-silent", "mocap-dark")
 ARM_EVERY = 4  # physics steps per arm step: the servo bus rate, as in the lockstep engine
 TRUTH_EVERY = 4  # physics steps per recorded truth sample
 
@@ -49,7 +55,15 @@ class HilSim:
     def __init__(self, sc: Scenario, seed: int, *, px4_url: str, natnet_host: str = "127.0.0.1",
                  natnet_command_port: int = 1510, natnet_data_port: int = 1511,
                  servo_joints: tuple[Joint, ...] | None = None, servo_gripper: Joint | None = None,
-                 servo_link: str | None = None):
+                 servo_link: str | None = None,
+                 faults: tuple[tuple[str, float, float], ...] = ()):
+        for kind, start, dur in faults:
+            if kind not in FAULT_KINDS or start < 0 or dur <= 0:
+                raise ValueError(f"bad fault {kind}:{start}:{dur} (kinds {FAULT_KINDS}, "
+                                 "start >= 0 and duration > 0 s after offboard)")
+        self.faults = tuple((k, round(a * 1e9), round((a + d) * 1e9)) for k, a, d in faults)
+        self.offboard_at_ns: int | None = None  # sim time PX4 first entered offboard
+        self.fault_log: list[tuple[int, str, bool]] = []  # (sim ns, kind, on)
         prof, comp = sc.profile, sc.companion
         self.sc = sc
         ss = np.random.SeedSequence(seed)
@@ -95,6 +109,8 @@ class HilSim:
     def _step(self, k: int) -> None:
         t = k * self.dt_ns
         veh, fcu, px4 = self.vehicle, self.fcu, self.px4
+        if self.faults:
+            self._inject(t)
         px4.emit(t, veh)
         self.streamer.step(t, veh)
         # before arming the vehicle stands still (the plant has no ground)
@@ -118,6 +134,24 @@ class HilSim:
             self.truth_t.append(self.t0_ns + t)
             self.truth_p.append(veh.body_origin_w())
             self.truth_q.append(veh.q)
+
+    def _inject(self, t: int) -> None:
+        px4 = self.px4
+        if self.offboard_at_ns is None:
+            if px4.main_mode != MAIN_OFFBOARD:
+                return
+            self.offboard_at_ns = t
+        rel = t - self.offboard_at_ns
+        on = {k: False for k in FAULT_KINDS}
+        for kind, a, b in self.faults:
+            on[kind] = on[kind] or a <= rel < b
+        for kind, state in on.items():
+            if kind == "px4-silent" and state != px4.link_down:
+                px4.link_down = state
+                self.fault_log.append((t, kind, state))
+            elif kind == "mocap-dark" and state != self.streamer.dark:
+                self.streamer.dark = state
+                self.fault_log.append((t, kind, state))
 
     async def run(self, duration_s: float | None = None, stop: asyncio.Event | None = None,
                   ready=None) -> None:
@@ -165,14 +199,14 @@ class HilSim:
 
 def serve(sc: Scenario, seed: int, *, px4_url: str, servo_link: str | None, duration_s=None,
           truth_path: str | None = None, natnet_command_port: int = 1510,
-          natnet_data_port: int = 1511) -> HilSim:
+          natnet_data_port: int = 1511, faults=()) -> HilSim:
     """Run until SIGINT/SIGTERM (or `duration_s`); the servo bus appears at `servo_link`."""
     from companion.adapters.servo import ServoBusConfig, servo_joints
 
     joints, gripper = servo_joints(ServoBusConfig(), sc.companion.arm)
     sim = HilSim(sc, seed, px4_url=px4_url, servo_joints=joints, servo_gripper=gripper,
                  servo_link=servo_link, natnet_command_port=natnet_command_port,
-                 natnet_data_port=natnet_data_port)
+                 natnet_data_port=natnet_data_port, faults=faults)
 
     async def main() -> None:
         stop = asyncio.Event()
@@ -188,6 +222,8 @@ def serve(sc: Scenario, seed: int, *, px4_url: str, servo_link: str | None, dura
         await sim.run(duration_s, stop, ready)
 
     asyncio.run(main())
+    for t, kind, on in sim.fault_log:
+        print(f"sim serve: fault {kind} {'on' if on else 'off'} at {t * 1e-9:.2f} s", flush=True)
     if truth_path:
         sim.save_truth(truth_path)
     return sim

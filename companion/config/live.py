@@ -18,6 +18,14 @@ class Px4Config:
                                "stream setpoints this long before asking for offboard")
     forward_mocap: bool = param(True, "", desc="forward mocap poses to EKF2 (ODOMETRY, VISION)")
     preflight: bool = param(True, "", desc="read PX4's parameters that matter and report them")
+    resume_offboard: bool = param(True, "", desc="PX4's link back after a loss, PX4 still armed "
+                                  "but out of offboard (its failsafe): once setpoints have "
+                                  "streamed prestream_s again, ask for offboard and resume")
+    imu_hz: float = param(250.0, "Hz", 50.0, 1000.0,
+                          "HIGHRES_IMU rate asked of PX4 (the EKF predicts on each sample)")
+    attitude_hz: float = param(50.0, "Hz", 0.0, 1000.0,
+                               "ATTITUDE_QUATERNION rate asked of PX4: logged for comparison "
+                               "only (the core flies on its own EKF), so kept low; 0: off")
 
 
 @config
@@ -65,9 +73,10 @@ class LiveConfig:
     tick: TickConfig = section(TickConfig, "when the live service ticks")
     estimator_timeout_s: float = param(20.0, "s", 1.0, 600.0,
                                        "give up if the estimator is not healthy by then")
-    control_lost_abort_s: float = param(3.0, "s", 0.1, 60.0,
-                                        "out of aerial control this long in flight: abort "
-                                        "(PX4 has failsafed by then); a shorter drop resumes")
+    control_lost_abort_s: float = param(6.0, "s", 0.1, 60.0,
+                                        "not in control (PX4 link down or out of offboard) this "
+                                        "long in flight: abort, land and end the flight; a "
+                                        "shorter loss resumes (live.px4.resume_offboard)")
     land_wait_s: float = param(3.0, "s", 0.0, 120.0,
                                "after the mission: PX4 lands this long before the disarm")
     log_dir: str = param("logs", "", desc="where the MCAP logs go")

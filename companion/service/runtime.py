@@ -26,7 +26,8 @@ import time
 from pathlib import Path
 
 from companion.adapters.mocap.natnet import NatNetSource
-from companion.adapters.px4 import Px4Link
+from companion.adapters.px4 import Px4Error, Px4Link
+from companion.adapters.px4.link import DEFAULT_STREAMS, mavlink2
 from companion.adapters.px4.preflight import preflight
 from companion.config.params import CompanionConfig
 from companion.config.schema import to_dict
@@ -61,7 +62,11 @@ class Service:
             from companion.adapters.zenoh import GroundLink
 
             self.ground = GroundLink(cfg, self.clock, on_estop=self._estop)
-        self.px4 = Px4Link(live.px4.url, clock=self.clock, prestream_s=live.px4.prestream_s)
+        streams = dict(DEFAULT_STREAMS)
+        streams[mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU] = live.px4.imu_hz
+        streams[mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION] = live.px4.attitude_hz
+        self.px4 = Px4Link(live.px4.url, clock=self.clock, prestream_s=live.px4.prestream_s,
+                           streams=streams)
         self.mocap = NatNetSource(server=live.mocap.server, local=live.mocap.local,
                                   command_port=live.mocap.command_port,
                                   data_port=live.mocap.data_port,
@@ -210,21 +215,70 @@ class Service:
         await self.px4.arm()
         await self.px4.start_offboard()
         log.info("offboard: flying the mission")
+        await self._supervise()
+        log.info("mission done")
+
+    async def _supervise(self) -> None:
+        """Fly the mission to its end, watching PX4's link and who is in control.
+
+        In control means PX4's link is up and PX4 is in offboard, flying our setpoints (the
+        core's own failsafes, e.g. the descent when the mocap is lost, included).
+        Link silent (`Px4Link`: no frame for its stream timeout, or no heartbeat): reported
+        (log, systemd status, the ground's errors); the core leaves AERIAL (READY: it streams
+        hold setpoints and claims no control; with the IMU gone its estimator fails first, and
+        it descends level into the dead link until it is healthy again), PX4 runs its own
+        offboard-loss failsafe. Link back: reported; if PX4 is still armed but out of offboard
+        and control has been lost for less than `control_lost_abort_s`, then once setpoints
+        have streamed `prestream_s` since the link came back (what PX4 needs), offboard is
+        asked for again and the mission resumes. Out of control longer, or PX4 disarmed (its
+        land detector): abort, which lands and ends the flight."""
+        live = self.cfg.live
+        px4 = self.px4
         lost_since = None
+        link_ok, link_back = True, None
         while not self.pipeline.mission_done:
             if self.stop.is_set():
                 raise FlightAborted("stopped during the mission")
-            # out of AERIAL (PX4 left offboard, the link dropped, the estimator failed) for
-            # longer than PX4's own offboard-loss time: PX4 has failsafed, do not take it back
-            if self.pipeline.modes.mode != modes.AERIAL:
-                lost_since = lost_since or time.monotonic()
-                if time.monotonic() - lost_since > live.control_lost_abort_s:
-                    raise FlightAborted(f"not in control for {live.control_lost_abort_s:.0f} s "
-                                        f"(mode {self.pipeline.modes.mode})")
-            else:
+            now = time.monotonic()
+            if px4.link_ok != link_ok:
+                link_ok = px4.link_ok
+                link_back = now if link_ok else None
+                self._report_link(link_ok)
+            if link_ok and px4.offboard:  # PX4 flies our setpoints (the core's failsafes too)
                 lost_since = None
+            else:
+                lost_since = lost_since or now
+                if now - lost_since > live.control_lost_abort_s:
+                    raise FlightAborted(f"not in control for {live.control_lost_abort_s:.0f} s "
+                                        f"(mode {self.pipeline.modes.mode}, PX4 link "
+                                        f"{'up' if link_ok else 'down'})")
+                if link_ok and self.px4.ever_connected and not px4.armed:
+                    raise FlightAborted("PX4 disarmed while we were not in control (it landed)")
+                # only from READY: the core holds a point on a healthy estimate (PX4 would
+                # otherwise take over in the middle of the core's failsafe descent)
+                if (link_ok and live.px4.resume_offboard and not px4.offboard
+                        and self.pipeline.modes.mode == modes.READY
+                        and link_back is not None and now - link_back >= live.px4.prestream_s):
+                    await self._retake_offboard()
             await asyncio.sleep(0.02)
-        log.info("mission done")
+
+    def _report_link(self, ok: bool) -> None:
+        what = ("PX4 link restored" if ok else
+                "PX4 link lost: no heartbeat; not claiming control (PX4 runs its failsafe)")
+        (log.info if ok else log.warning)("%s", what)
+        self.systemd.status(what)
+        if self.ground is not None:
+            self.ground.report_error(self.clock.now_ns(), "px4", what)
+
+    async def _retake_offboard(self) -> None:
+        try:
+            await self.px4.start_offboard()
+        except Px4Error as e:  # refused or unconfirmed: the loop tries again until the abort
+            log.warning("offboard again refused: %s", e)
+            await asyncio.sleep(0.5)
+            return
+        log.info("PX4 back in offboard: resuming the mission")
+        self.systemd.status("flying: offboard again after a PX4 link loss")
 
     async def _land(self) -> None:
         t = self.clock.now_ns()

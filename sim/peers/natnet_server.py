@@ -281,12 +281,16 @@ class MocapStreamer:
         self.server = server
         self.mocap = mocap
         self._pending: list[tuple[int, int, MocapPose]] = []  # (arrival ns, frame number, pose)
+        self.dark = False  # fault injection: Motive stops streaming (frames numbered on)
+        self.dark_frames = 0
 
     def step(self, t_ns: int, veh) -> None:
         m = self.mocap
         if t_ns >= m.next_ns:
             pose = m.sample(t_ns, veh)  # advances m.frame; None when the frame is lost
-            if pose is not None:
+            if pose is not None and self.dark:
+                self.dark_frames += 1
+            elif pose is not None:
                 heapq.heappush(self._pending, (pose.header.recv_ns, m.frame, pose))
         self.flush(t_ns)
 

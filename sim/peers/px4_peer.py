@@ -14,10 +14,18 @@ which is also this PX4's boot clock. Conversions are written here independently 
 companion's PX4 adapter (from rotation matrices, not its closed forms), so that a frame bug on
 either side shows in the contract tests instead of cancelling out.
 
-Simplifications, stated: no land detector (disarm is accepted in the air; AUTO.LAND descends
-level at 0.9 x hover thrust, the Fcu's own failsafe law); outside OFFBOARD the vehicle holds
-level at the hover thrust (a stand-in for POSCTL); MAV_TYPE GENERIC drops the thrust, as
-PX4's `fill_thrust()` does.
+Outside OFFBOARD (a stand-in for PX4's own position controller): the point and heading the
+mode was entered with are held (POSCTL, ALTCTL, AUTO.LOITER; AUTO.LAND descends on it at
+MPC_LAND_SPEED) by cascaded position and velocity loops on the plant's state (what EKF2 would
+have from the vision it fuses), tilting the thrust for the horizontal part. The offboard-loss
+failsafe takes the mode COM_OBL_RC_ACT names (0 Position, 1 Altitude, 5 Hold; anything else
+lands). A land detector: descending in AUTO.LAND with the body at most 5 cm above the ground
+plane z = 0, landed, and disarmed COM_DISARM_LAND later (the plant has no ground: disarmed, it
+stands still). Disarm is accepted in the air, as PX4 does on command. MAV_TYPE GENERIC drops
+the thrust, as PX4's `fill_thrust()` does.
+
+Fault injection for the dry run's link-loss tests: `link_down` cuts the wire both ways (nothing
+sent, everything received dropped), a real silence of the UDP peer.
 """
 
 from __future__ import annotations
@@ -66,7 +74,10 @@ def _param_table(profile: SimProfile, hover: float) -> dict[str, tuple[float, in
     real, i32 = mav.MAV_PARAM_TYPE_REAL32, mav.MAV_PARAM_TYPE_INT32
     return {
         "MAV_SYS_ID": (1, i32), "MAV_TYPE": (mav.MAV_TYPE_QUADROTOR, i32),
-        "COM_OF_LOSS_T": (f.offboard_loss_s, real), "COM_OBL_RC_ACT": (4, i32),
+        # PX4's defaults: on offboard loss switch to Position mode (0); land (MPC_LAND_SPEED)
+        # and disarm once landed (COM_DISARM_LAND)
+        "COM_OF_LOSS_T": (f.offboard_loss_s, real), "COM_OBL_RC_ACT": (0, i32),
+        "MPC_LAND_SPEED": (0.7, real), "COM_DISARM_LAND": (2.0, real),
         "EKF2_EV_CTRL": (11, i32), "EKF2_HGT_REF": (3, i32),
         "EKF2_EV_DELAY": (round(profile.mocap.latency_s * 1e3, 3), real),
         "MC_ROLL_P": (f.att_p[0], real), "MC_PITCH_P": (f.att_p[1], real),
@@ -81,6 +92,19 @@ def _param_table(profile: SimProfile, hover: float) -> dict[str, tuple[float, in
         "IMU_GYRO_RATEMAX": (round(f.loop_hz), i32), "IMU_GYRO_CUTOFF": (f.gyro_cutoff_hz, real),
         "IMU_DGYRO_CUTOFF": (f.dgyro_cutoff_hz, real), "MPC_THR_HOVER": (hover, real),
     }
+
+
+def _clamp(x: float, lim: float) -> float:
+    return max(-lim, min(lim, x))
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _unit(a):
+    n = math.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2)
+    return (a[0] / n, a[1] / n, a[2] / n)
 
 
 def _param_float(value, ptype: int) -> float:
@@ -145,6 +169,8 @@ class Px4Peer:
         self.failsafe = False
         self.failsafe_count = 0
         self.hold_yaw: float | None = None
+        self.hold_p: tuple | None = None  # the point a hold mode keeps
+        self._landed_ns: int | None = None  # since when the land detector sees the ground
         self._yaw_now: float | None = None  # heading of PX4's attitude estimate, last emit
         self.intervals = dict(self.DEFAULT_INTERVALS)
         self._due: dict[int, int] = {}
@@ -221,24 +247,55 @@ class Px4Peer:
         return self.last_sp_ns is not None and now_ns - self.last_sp_ns <= self.offboard_recent_ns
 
     def _check_failsafe(self, now_ns: int) -> None:
-        t = now_ns * 1e-9
         if self.main_mode == MAIN_OFFBOARD:
             loss = self.params["COM_OF_LOSS_T"][0]
             if self.last_sp_ns is None or now_ns - self.last_sp_ns > loss * 1e9:
                 self.failsafe = True
                 self.failsafe_count += 1
-                self.main_mode, self.sub_mode = MAIN_AUTO, SUB_LAND
-                self.hold_yaw = None
-        if self.main_mode == MAIN_OFFBOARD:
-            return  # the Fcu flies the last setpoint (its own loss timer runs as well)
-        if self._yaw_now is None:
-            return  # nothing emitted yet: no attitude estimate to hold
-        if self.hold_yaw is None:  # PX4's hold modes keep the heading they were entered with
+                act = int(self.params["COM_OBL_RC_ACT"][0])
+                self.main_mode, self.sub_mode = {0: (MAIN_POSCTL, 0), 1: (MAIN_ALTCTL, 0),
+                                                 5: (MAIN_AUTO, SUB_LOITER)}.get(
+                    act, (MAIN_AUTO, SUB_LAND))
+                self._enter_hold()
+
+    def _enter_hold(self) -> None:
+        self.hold_yaw = None  # PX4's hold modes keep the heading they were entered with
+        self.hold_p = None  # and the point
+        self._landed_ns = None
+
+    def _hold(self, now_ns: int, veh: Vehicle) -> None:
+        """Not in OFFBOARD: PX4's own position controller holds the point the mode was entered
+        at (and its heading), or descends on it at MPC_LAND_SPEED."""
+        if self.main_mode == MAIN_OFFBOARD or self._yaw_now is None:
+            return
+        if self.hold_yaw is None:
             self.hold_yaw = self._yaw_now
+        p, v = veh.body_origin_w(), veh.v
+        if self.hold_p is None:
+            self.hold_p = p
+        hp = self.hold_p
+        if self.main_mode == MAIN_AUTO and self.sub_mode == SUB_LAND:
+            vz_sp = -self.params["MPC_LAND_SPEED"][0]
+            if self.armed and p[2] <= 0.05:  # the land detector
+                self._landed_ns = self._landed_ns if self._landed_ns is not None else now_ns
+                if now_ns - self._landed_ns >= self.params["COM_DISARM_LAND"][0] * 1e9:
+                    self.armed = False
+        else:
+            vz_sp = _clamp(1.5 * (hp[2] - p[2]), 1.0)
+        # velocity set points from the position error, accelerations from the velocity error
+        a = [_clamp(2.0 * (_clamp(1.0 * (hp[i] - p[i]), 1.0) - v[i]), 3.0) for i in range(2)]
+        a.append(_clamp(3.0 * (vz_sp - v[2]), 3.0))
+        g = self.profile.vehicle.gravity_mps2
+        f = (a[0], a[1], g + a[2])  # per unit mass, along the thrust
+        n = math.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2)
+        z_b = (f[0] / n, f[1] / n, f[2] / n)
         yaw = self.hold_yaw
-        level = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        descend = self.main_mode == MAIN_AUTO and self.sub_mode == SUB_LAND
-        self.fcu.set_setpoint(level, self.hover * (0.9 if descend else 1.0), t)
+        x_c = (math.cos(yaw), math.sin(yaw), 0.0)
+        y_b = _unit(_cross(z_b, x_c))
+        x_b = _cross(y_b, z_b)
+        q = qfrom_rotmat(tuple((x_b[i], y_b[i], z_b[i]) for i in range(3)))
+        # thrust along z_b for the asked acceleration (its vertical part at least)
+        self.fcu.set_setpoint(q, self.hover * n / g, now_ns * 1e-9)
 
     def _ack(self, m, command: int, result: int) -> None:
         self.commands.append((command, result))
@@ -269,7 +326,7 @@ class Px4Peer:
                 if self.main_mode == MAIN_OFFBOARD and not self._setpoint_recent(now_ns):
                     return T  # PX4's arming check: offboard without a setpoint stream
                 self.armed = True
-                self.hold_yaw = None  # the heading at take-off, not at power-on
+                self._enter_hold()  # the heading and height at take-off, not at power-on
             else:
                 self.armed = False
             return A
@@ -287,12 +344,12 @@ class Px4Peer:
             if main in (MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_ACRO, MAIN_STAB) or (
                     main == MAIN_AUTO and sub in (2, 3, 4, 5, 6)):
                 self.main_mode, self.sub_mode = main, (sub if main == MAIN_AUTO else 0)
-                self.hold_yaw = None
+                self._enter_hold()
                 return A
             return D
         if cmd == mav.MAV_CMD_NAV_LAND:
             self.main_mode, self.sub_mode = MAIN_AUTO, SUB_LAND
-            self.hold_yaw = None
+            self._enter_hold()
             return A
         if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             msgid, interval = int(p[0]), p[1]
@@ -417,6 +474,8 @@ class Px4Peer:
         if self._unix_minus_boot_ns is None:
             self._unix_minus_boot_ns = time.time_ns() - now_ns
         self._yaw_now = yaw_of(self.att.q_est(vehicle))
+        if self.armed:
+            self._hold(now_ns, vehicle)
         sent = 0
         due = self._due
         for msgid, interval_us in self.intervals.items():

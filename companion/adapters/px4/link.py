@@ -368,6 +368,7 @@ _COUNTERS = (
     "timesync_foreign", "stamp_unsynced", "stamp_clamped", "setpoints_sent", "setpoint_invalid",
     "mocap_sent", "mocap_invalid", "mocap_throttled", "command_retries", "stream_requests_failed",
     "ack_unmatched", "handler_errors", "imu_invalid", "attitude_invalid", "status_invalid",
+    "imu_unsynced_dropped", "px4_reboots", "stream_silent",
 )
 _INVALID = {ImuSample: "imu_invalid", AttitudeSample: "attitude_invalid"}
 
@@ -398,7 +399,8 @@ class Px4Link:
 
     def __init__(self, url: str, *, clock: Clock | None = None, px4_sysid: int = 1,
                  px4_compid: int = 1, sysid: int = 1, compid: int = 191,
-                 link_timeout_s: float = 2.0, heartbeat_hz: float = 1.0,
+                 link_timeout_s: float = 2.0, stream_timeout_s: float = 0.5,
+                 heartbeat_hz: float = 1.0,
                  timesync_hz: float = 10.0, streams: dict[int, float] | None = None,
                  prestream_s: float = 1.0, mocap_frame: str = "ned", mocap_max_hz: float = 50.0,
                  mocap_pos_sigma_m: float = 0.001, mocap_att_sigma_rad: float = 0.01,
@@ -412,7 +414,13 @@ class Px4Link:
         self.clock = clock or MonotonicClock()
         self.px4_sysid, self.px4_compid = px4_sysid, px4_compid
         self.sysid, self.compid = sysid, compid
+        # lost: no heartbeat for link_timeout_s, or, once the IMU stream flows, no frame at all
+        # for stream_timeout_s (125 IMU samples at 250 Hz: a silence, not dropped frames)
         self.link_timeout_ns = round(link_timeout_s * 1e9)
+        self.stream_timeout_ns = round(stream_timeout_s * 1e9)
+        self.last_rx_ns: int | None = None  # the last frame from PX4
+        self._streaming = False  # IMU received since the link came up
+        self._last_imu_us: int | None = None
         self.heartbeat_period_ns = round(1e9 / heartbeat_hz)
         self.timesync_period_ns = round(1e9 / timesync_hz)
         self.streams = dict(DEFAULT_STREAMS if streams is None else streams)
@@ -560,6 +568,7 @@ class Px4Link:
                     c["foreign_sysid"] += 1
                     continue
                 c["rx_frames"] += 1
+                self.last_rx_ns = recv_ns
                 name = _NAMES[msgid]
                 self.rx_counts[name] = self.rx_counts.get(name, 0) + 1
                 if compid != self.px4_compid:
@@ -575,6 +584,7 @@ class Px4Link:
                 c["foreign_sysid"] += 1
                 continue
             c["rx_frames"] += 1
+            self.last_rx_ns = recv_ns
             name = m._type
             self.rx_counts[name] = self.rx_counts.get(name, 0) + 1
             handler = self._handlers.get(type(m))
@@ -614,6 +624,12 @@ class Px4Link:
     def _on_imu(self, v: tuple, recv_ns: int) -> None:
         """HIGHRES_IMU, wire order: time_usec, xacc, yacc, zacc, xgyro, ygyro, zgyro, ..."""
         self._c["imu"] += 1
+        self._streaming = self.link_ok
+        last, self._last_imu_us = self._last_imu_us, v[0]
+        if last is not None and v[0] < last - 1_000_000:  # PX4's boot clock went back: rebooted
+            self._c["px4_reboots"] += 1
+            self.sync.reset()
+            self._ts_pending.clear()
         if self.sync.offset_ns is None and self.hold_imu_until_synced:
             # without PX4's clock offset the stamp would be the arrival time, a link latency
             # later than the sample, and then jump back when the offset arrives: the estimator
@@ -726,17 +742,20 @@ class Px4Link:
                     del self._ts_pending[next(iter(self._ts_pending))]
                 self._send(mavlink2.MAVLink_timesync_message(0, now))
                 next_ts = now + self.timesync_period_ns
-            if (self.link_ok and self.last_heartbeat_ns is not None
-                    and now - self.last_heartbeat_ns > self.link_timeout_ns):
+            if self.link_ok and self.last_heartbeat_ns is not None and (
+                    now - self.last_heartbeat_ns > self.link_timeout_ns or (
+                        self._streaming and now - self.last_rx_ns > self.stream_timeout_ns)):
+                if now - self.last_heartbeat_ns <= self.link_timeout_ns:
+                    self._c["stream_silent"] += 1
                 self.link_ok = False
+                self._streaming = False
                 self._c["link_lost"] += 1
                 self._publish_status(now)
             await asyncio.sleep(0.02)
 
     def _on_link_up(self) -> None:
-        # PX4 may have rebooted while we did not hear it: new boot clock, default streams
-        self.sync.reset()
-        self._ts_pending.clear()
+        # PX4 may have rebooted while we did not hear it: default streams, so ask again (a new
+        # boot clock shows in the IMU's stamps, see `_on_imu`; a short drop keeps the offset)
         if self.streams and (self._stream_task is None or self._stream_task.done()):
             self._stream_task = asyncio.get_running_loop().create_task(self._request_streams())
 

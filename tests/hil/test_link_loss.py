@@ -1,0 +1,125 @@
+"""Link loss in the HIL dry run: the real service (`companion run`) against `sim serve`, with the
+peer really going silent on the wire (`sim serve --fault`), not a mock.
+
+- PX4 silent 2 s: the service reports the loss, the core leaves AERIAL (claims no control)
+  while PX4's own offboard-loss failsafe holds the vehicle; when the link returns the service
+  reports it, asks for offboard again and finishes the mission: a clean exit.
+- mocap dark 2 s: the EKF coasts and turns unhealthy, the mode manager hands over to the
+  failsafe descent, and back to AERIAL once the mocap has been healthy for 1 s; the mission
+  completes and the vehicle ends where the mission wanted it.
+"""
+
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from companion.logging.reader import read_log
+
+# a long hover: the faults start 4 s into the offboard flight and the mission outlives them
+MISSION = "mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 14}]"
+
+
+def _free_udp_ports(n):
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def _fly(tmp_path, fault: str):
+    px4, cmd, data = _free_udp_ports(3)
+    link = str(tmp_path / "servo")
+    truth = tmp_path / "truth.npz"
+    log = tmp_path / "run.mcap"
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "sim", "serve", "--scenario", "nominal-hover", "--seed", "1",
+         "--set", MISSION, "--px4-url", f"udpout:127.0.0.1:{px4}",
+         "--natnet-command-port", str(cmd), "--natnet-data-port", str(data),
+         "--servo-link", link, "--duration", "90", "--truth", str(truth), "--fault", fault],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not (tmp_path / "servo").exists():  # the peer is up once its pty link exists
+            assert sim.poll() is None, sim.stdout.read()
+            assert time.monotonic() < deadline, "sim serve did not come up"
+            time.sleep(0.1)
+        svc = subprocess.run(
+            [sys.executable, "-m", "companion.cli", "run", "--config", "configs/hil.yaml",
+             "--set", MISSION, "--set", f"live.px4.url=udpin:127.0.0.1:{px4}",
+             "--set", f"live.mocap.command_port={cmd}", "--set", f"live.mocap.data_port={data}",
+             "--set", f"live.servo.port={link}", "--set", "live.land_wait_s=0.5",
+             "--log", str(log)],
+            capture_output=True, text=True, timeout=120)
+    finally:
+        sim.terminate()
+        out, _ = sim.communicate(timeout=30)
+    events = [(m.previous, m.mode, m.reason)
+              for _t, _s, m in read_log(log, topics={"/out/mode_event"})]
+    return svc, svc.stdout + svc.stderr, out, events, log, truth
+
+
+def _in_order(text: str, *steps: str) -> None:
+    pos = 0
+    for step in steps:
+        i = text.find(step, pos)
+        assert i >= 0, f"missing {step!r} (in this order) in the service log:\n{text}"
+        pos = i + len(step)
+
+
+def _final_hover_error(log, truth) -> float:
+    """Truth against the reference over the mission's last second: where it ended up."""
+    t_ref, p_ref = [], []
+    for _t, _s, m in read_log(log, topics={"/out/control"}):
+        if m.mode == "aerial":
+            t_ref.append(m.header.stamp_ns)
+            p_ref.append(m.p_ref_w)
+    t_ref, p_ref = np.asarray(t_ref), np.asarray(p_ref)
+    tr = np.load(truth)
+    last = t_ref >= t_ref[-1] - 1_000_000_000
+    p = np.column_stack([np.interp(t_ref[last], tr["t_ns"], tr["p_w"][:, i]) for i in range(3)])
+    return float(np.linalg.norm(p - p_ref[last], axis=1).max())
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_px4_link_silent_2s_reported_control_released_and_resumed(tmp_path):
+    svc, text, sim_out, events, log, truth = _fly(tmp_path, "px4-silent:4:2")
+    assert svc.returncode == 0, text
+    assert "fault px4-silent on" in sim_out and "fault px4-silent off" in sim_out, sim_out
+    _in_order(text, "offboard: flying the mission", "PX4 link lost", "PX4 link restored",
+              "PX4 back in offboard: resuming the mission", "mission done", "mission complete")
+    # the core claimed no control while PX4 was gone, then flew again
+    modes = [(a, b) for a, b, _ in events]
+    i = modes.index(("ready", "aerial"))
+    assert ("aerial", "ready") in modes[i + 1:], events
+    j = modes.index(("aerial", "ready"), i + 1)
+    assert ("ready", "aerial") in modes[j + 1:], events
+    assert "link dropped" in events[j][2]
+    # PX4's status as logged: the link went down and came back
+    link = [m.link_ok for _t, _s, m in read_log(log, topics={"/in/fcu_status"})]
+    k = link.index(False)
+    assert True in link[k:]
+    # resumed cleanly: the mission's end holds its point as a normal flight does
+    assert _final_hover_error(log, truth) < 0.1
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_mocap_dark_2s_ekf_coasts_failsafe_then_hands_back(tmp_path):
+    svc, text, sim_out, events, log, truth = _fly(tmp_path, "mocap-dark:4:2")
+    assert svc.returncode == 0, text
+    assert "fault mocap-dark on" in sim_out and "fault mocap-dark off" in sim_out, sim_out
+    _in_order(text, "offboard: flying the mission", "mission done", "mission complete")
+    modes = [(a, b) for a, b, _ in events]
+    i = modes.index(("aerial", "failsafe_descend"))  # the estimator turned unhealthy
+    assert "estimator unhealthy" in events[i][2]
+    assert modes[i + 1] == ("failsafe_descend", "aerial"), events  # healthy 1 s: handed back
+    assert ("aerial", "ready") not in modes, events  # PX4 stayed in offboard throughout
+    assert _final_hover_error(log, truth) < 0.1
