@@ -234,7 +234,8 @@ def test_offboard_loss_failsafe_is_seen_in_the_heartbeat():
             await s.stop()  # the companion stops streaming
             await until(lambda: not link.offboard, timeout_s=5.0, what="failsafe")
             assert sim.peer.failsafe and sim.peer.failsafe_count >= 1
-            assert (link.main_mode, link.sub_mode) == (4, 6)  # AUTO.LAND
+            # PX4's default COM_OBL_RC_ACT (0): Position mode, holding where it was
+            assert (link.main_mode, link.sub_mode) == (3, 0)
             assert link.status.link_ok and not link.status.offboard
     run(main())
 
