@@ -32,3 +32,18 @@ def hil_track_error(log_path: str | Path, truth_path: str | Path, from_s: float)
     err = np.linalg.norm(p_true - p_ref[scored], axis=1)
     return {"track_error_avg_m": float(err.mean()), "track_error_max_m": float(err.max()),
             "ticks_scored": int(scored.sum()), "sim_skipped_steps": int(truth["skipped_steps"])}
+
+
+def skip_unless_real_time(truth_path: str | Path, max_skipped_frac: float = 0.01) -> None:
+    """A dry run means something only if the simulator kept real time: on a starved host it
+    skips physics steps (the plant jumps, the IMU stream has holes) and the companion flies a
+    different, broken plant. Then the test is skipped, saying so; the service's own lateness
+    is not excused by this (it shows in its overruns and track errors, not in the sim's skips).
+    """
+    import pytest
+
+    tr = np.load(truth_path)
+    steps, skipped = int(tr["steps"]), int(tr["skipped_steps"])
+    if skipped > max_skipped_frac * max(1, steps):
+        pytest.skip(f"host too loaded: sim serve skipped {skipped} of {steps} physics steps "
+                    f"({100 * skipped / max(1, steps):.1f} %), not a real-time run")

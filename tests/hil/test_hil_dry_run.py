@@ -20,7 +20,7 @@ import time
 import pytest
 
 from companion.app import run_sim
-from sim.hil_metrics import hil_track_error
+from sim.hil_metrics import hil_track_error, skip_unless_real_time
 
 MISSION = ("mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 3.5}, "
            "{kind: goto, target_w: [0.6, 0.3, 1.1]}, "
@@ -91,6 +91,7 @@ def test_hil_dry_run_flies_like_lockstep(tmp_path):
     assert notes.count("WATCHDOG=1") >= 10  # fed by the tick loop, every 0.5 s of the flight
     assert any(n.startswith("STOPPING=1") for n in notes)  # the landing keeps feeding it
     # scored from 3 s into the mission, as the lockstep scenario (thrust and bias convergence)
+    skip_unless_real_time(truth)
     hil = hil_track_error(log, truth, from_s=3.0)
     lock = run_sim("waypoint-box", 3, [MISSION],).metrics
     assert hil["ticks_scored"] > 500

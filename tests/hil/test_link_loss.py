@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from companion.logging.reader import read_log
+from sim.hil_metrics import skip_unless_real_time
 
 # a long hover: the faults start 4 s into the offboard flight and the mission outlives them
 MISSION = "mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 14}]"
@@ -60,6 +61,7 @@ def _fly(tmp_path, fault: str):
     finally:
         sim.terminate()
         out, _ = sim.communicate(timeout=30)
+    skip_unless_real_time(truth)
     events = [(m.previous, m.mode, m.reason)
               for _t, _s, m in read_log(log, topics={"/out/mode_event"})]
     return svc, svc.stdout + svc.stderr, out, events, log, truth
