@@ -176,6 +176,10 @@ def _replay(args) -> int:
             tm = rep.timing()
             print(f"  per tick: decode p50 {tm['decode_p50_us']:.0f} us, step p50 "
                   f"{tm['step_p50_us']:.0f} us, compare p50 {tm['compare_p50_us']:.0f} us")
+        if rep.float_drift:
+            print(f"  {rep.float_drift} outputs differ only by float rounding (at most "
+                  f"{rep.float_drift_max_rel:.1e} relative): this machine's math kernels "
+                  "round differently from the recording one's; not counted as differences")
         if rep.first:
             print("  " + rep.first.describe().replace("\n", "\n  "))
         if args.overrides:

@@ -88,6 +88,11 @@ class ReplayReport:
     outputs_compared: int = 0
     mismatches: int = 0
     first: Difference | None = None
+    # outputs that differ from the log only by float rounding (every differing field within
+    # FLOAT_RTOL): another machine's or numpy's math kernels round the last bit differently,
+    # so a log replays bit for bit only where it was recorded; not counted as mismatches
+    float_drift: int = 0
+    float_drift_max_rel: float = 0.0
     missing_inputs: int = 0
     unmatched_outputs: int = 0  # logged outputs at a time no tick record has (not the tail's)
     tail_cut: bool = False  # the log ends without its footer (a crash); see _Loop.finish
@@ -109,7 +114,12 @@ class ReplayReport:
 
     @property
     def exact(self) -> bool:
+        """Every output reproduced, up to float rounding (see `float_drift`)."""
         return self.mismatches == 0 and self.missing_inputs == 0
+
+    @property
+    def bit_exact(self) -> bool:
+        return self.exact and self.float_drift == 0
 
     @property
     def replay_rtf(self) -> float:
@@ -444,13 +454,19 @@ class _Loop:
 
     def _differ(self, tick: int, t: int, topic: str, logged: bytes | None, mine: Any) -> None:
         rep = self.rep
-        rep.mismatches += 1
         old = None
-        if logged is not None and (rep.first is None or not self.exact):
+        if logged is not None:
             try:
                 old = codec.decode(logged, _TYPE_OF[topic])
             except (KeyError, ValueError, TypeError):  # written by other code: JSON diff only
                 old = orjson.loads(logged)
+        if self.exact and logged is not None and mine is not None:
+            rel = _rounding_only(orjson.loads(logged), mine)
+            if rel is not None:
+                rep.float_drift += 1
+                rep.float_drift_max_rel = max(rep.float_drift_max_rel, rel)
+                return
+        rep.mismatches += 1
         if old is not None and mine is not None and not self.exact and \
                 not isinstance(old, dict):
             _moved(rep, topic, old, mine)
@@ -532,6 +548,24 @@ def _walk(x: Any, y: Any, path: str, out: list) -> None:
         out.append((path or "<value>", x, y))
 
 
+FLOAT_RTOL = 1e-9  # float rounding, not behaviour: a last-bit difference grows to ~1e-14
+
+
+def _rounding_only(logged_json: Any, mine: Any) -> float | None:
+    """The largest relative difference if the message differs from what the log holds only in
+    float fields and within FLOAT_RTOL, else None."""
+    diffs: list[tuple[str, Any, Any]] = []
+    _walk(logged_json, codec.to_plain(mine), "", diffs)
+    if not diffs or not all(_rounding(x, y) for _, x, y in diffs):
+        return None
+    return max(abs(x - y) / max(abs(x), abs(y), 1e-6) for _, x, y in diffs)
+
+
+def _rounding(x: Any, y: Any) -> bool:
+    return (type(x) is float and type(y) is float and math.isfinite(x) and math.isfinite(y)
+            and abs(x - y) <= FLOAT_RTOL * max(abs(x), abs(y)) + 1e-15)
+
+
 def _first_difference(tick: int, t: int, topic: str, a, b, a_json: Any = None) -> Difference:
     if a is None or b is None:
         return Difference(tick, t, topic, "<message>", a, b,
@@ -539,6 +573,7 @@ def _first_difference(tick: int, t: int, topic: str, a, b, a_json: Any = None) -
                             "missing" if b is None else b)])
     diffs: list[tuple[str, Any, Any]] = []
     _walk(codec.to_plain(a) if a_json is None else a_json, codec.to_plain(b), "", diffs)
+    diffs = [d for d in diffs if not _rounding(d[1], d[2])] or diffs  # the behaviour's
     if not diffs:
         return Difference(tick, t, topic, "<encoding>", a, b, [("<encoding>", a, b)])
     top = diffs[0][0].split(".")[0].split("[")[0]
@@ -549,9 +584,10 @@ def summary(rep: ReplayReport) -> dict[str, Any]:
     """The report as one JSON-ready dict (what `companion replay --json` prints)."""
     out = {"ticks": rep.ticks, "outputs_compared": rep.outputs_compared,
            "mismatches": rep.mismatches, "missing_inputs": rep.missing_inputs,
+           "float_drift": rep.float_drift, "float_drift_max_rel": rep.float_drift_max_rel,
            "unmatched_outputs": rep.unmatched_outputs, "tail_cut": rep.tail_cut,
            "unconsumed_inputs": rep.unconsumed_inputs,
-           "exact": rep.exact,
+           "exact": rep.exact, "bit_exact": rep.bit_exact,
            "log_span_s": rep.log_span_s, "wall_s": rep.wall_s, "replay_rtf": rep.replay_rtf,
            "cpu_s": rep.cpu_s, "cpu_rtf": rep.cpu_rtf,
            "setpoint_angle_max_deg": rep.setpoint_angle_max_deg,

@@ -122,3 +122,18 @@ def test_a_field_the_log_lacks_is_named(tmp_path):
     rep = replay(bad)
     assert rep.mismatches == 1
     assert rep.first.diffs == [("extra", 1.5, "<absent>")]
+
+
+def test_a_last_bit_difference_is_float_drift_not_a_mismatch(tmp_path):
+    """Another machine's math kernels round the last bit differently: such an output is
+    counted apart (float_drift), and the replay is still exact, though not bit for bit."""
+    import math
+
+    bad = tmp_path / "ulp.mcap"
+    _tampered(GOLDEN, bad, "/out/setpoint", 0,  # the first: before any machine's drift
+              lambda d: d.update(thrust=math.nextafter(d["thrust"], 1.0)))
+    base = replay(GOLDEN)
+    rep = replay(bad)
+    assert rep.exact and rep.mismatches == 0
+    assert rep.float_drift == base.float_drift + 1 and not rep.bit_exact
+    assert 0.0 < rep.float_drift_max_rel < 1e-9
