@@ -13,7 +13,8 @@ much the scheduling (with `--set live.tick.trigger=timer`, the fixed grid: up to
 period, 4 ms, of waiting; with the default mocap trigger the pose starts the tick).
 Jitter: the setpoint intervals' deviation from their median (the tick period on the timer,
 the mocap's period with the mocap trigger). CPU: this process's user+system
-time over the flight (the MCAP log process is separate and not included).
+time over the flight (the MCAP log process is separate and not included; the servo bus and
+the log feeder threads are); `cpu_loop_thread_frac` is the event loop's thread alone.
 Goals: mocap_to_setpoint_p99_ms < 3, cpu_core_frac < 0.3.
 """
 
@@ -73,8 +74,10 @@ async def fly(cfg: CompanionConfig, log: Path, seconds: float) -> dict:
     svc.setpoint_sent_ns.clear()
     compute.clear()
     r0, w0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
+    m0, k0 = time.thread_time(), svc.ticks  # the event loop's thread: service and core
     await asyncio.sleep(seconds)
     r1, w1 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
+    m1, k1 = time.thread_time(), svc.ticks
     lat = np.array(svc.mocap_to_setpoint_ns) * 1e-6
     sent = np.array(svc.setpoint_sent_ns, dtype=np.int64)
     svc.stop.set()
@@ -88,7 +91,11 @@ async def fly(cfg: CompanionConfig, log: Path, seconds: float) -> dict:
         "mocap_to_setpoint_p50_ms": pct(lat, 50), "mocap_to_setpoint_p99_ms": pct(lat, 99),
         "setpoint_jitter_p50_ms": pct(jitter, 50), "setpoint_jitter_p99_ms": pct(jitter, 99),
         "setpoint_rate_hz": (len(sent) - 1) / ((sent[-1] - sent[0]) * 1e-9),
-        "cpu_core_frac": cpu, "tick_compute_p50_ms": pct(np.array(compute) * 1e-6, 50),
+        "cpu_core_frac": cpu, "cpu_loop_thread_frac": (m1 - m0) / (w1 - w0),
+        # CPU per tick: less sensitive than the fractions to a host that starves the process
+        "cpu_us_per_tick": (r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
+        / max(1, k1 - k0) * 1e6,
+        "tick_compute_p50_ms": pct(np.array(compute) * 1e-6, 50),
         "tick_compute_p99_ms": pct(np.array(compute) * 1e-6, 99),
         "overruns": svc.overruns, "seconds": seconds, "trigger": cfg.live.tick.trigger,
         "ticks_by_pose_frac": svc.ticker.by_pose / max(1, svc.ticker.ticks),
