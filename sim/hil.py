@@ -32,8 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.dynamics.frames import qrotate, qrotate_inv
 from servo_driver.servos import Joint
 from sim.arm import SimArm
+from sim.contact import Contact
 from sim.faults import Faults
 from sim.fcu import Fcu
 from sim.noise import Normals, Uniforms
@@ -67,8 +69,9 @@ class HilSim:
         prof, comp = sc.profile, sc.companion
         self.sc = sc
         ss = np.random.SeedSequence(seed)
-        r_truth, r_veh, r_imu, r_att, r_mocap, r_link, r_fcu, r_arm = (
-            np.random.default_rng(s) for s in ss.spawn(8))
+        # the lockstep engine's streams, in its order: the same seed draws the same world
+        r_truth, r_veh, r_imu, r_att, r_mocap, r_link, r_fcu, r_arm, r_contact = (
+            np.random.default_rng(s) for s in ss.spawn(9))
         self.truth = draw_truth(prof, r_truth)
         g = prof.vehicle.gravity_mps2
         self.arm = SimArm(comp.arm, prof.arm, r_arm, g, q0=comp.arm_control.start_q_rad,
@@ -77,6 +80,11 @@ class HilSim:
         st = sc.header.start
         self.vehicle = Vehicle(self.truth, prof.vehicle, Normals(r_veh), st.p_w,
                                math.radians(st.yaw_deg), carried_kg=self.arm.mass_kg)
+        # the scenario's planes: the wheels and the pen against them, as in the lockstep engine
+        self.contact = Contact.from_profile(prof, self.truth, r_contact) if prof.planes else None
+        self._tip_b = self.arm.tip_b()
+        self._tip_bd = (0.0, 0.0, 0.0)
+        self.truth_tip: list[tuple] = []
         hover = (self.truth.mass_kg + self.arm.mass_kg) * g / (4 * self.truth.rotor_max_thrust_n)
         self.fcu = Fcu(prof.fcu, hover)
         link = Link(prof.link, Uniforms(r_link))
@@ -101,6 +109,7 @@ class HilSim:
         self.t0_ns: int | None = None
         self.steps = 0
         self.skipped_steps = 0
+        self._arm_wrench = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self.truth_t: list[int] = []  # monotonic ns
         self.truth_p: list[tuple] = []
         self.truth_q: list[tuple] = []
@@ -120,20 +129,52 @@ class HilSim:
                        (w[0] + s * n(), w[1] + s * n(), w[2] + s * n()))
             self._next_fcu += self.fcu_period_ns
         if k % ARM_EVERY == 0:
-            f, n_b = self.arm.step_q(ARM_EVERY * self.dt_ns * 1e-9, veh.q, veh.w, veh.domega_b,
-                                     veh.specific_force_b)
-            if px4.armed:
-                veh.ext_force_w, veh.ext_torque_b = f, n_b
+            arm_dt = ARM_EVERY * self.dt_ns * 1e-9
+            f, n_b = self.arm.step_q(arm_dt, veh.q, veh.w, veh.domega_b, veh.specific_force_b)
+            self._arm_wrench = (f, n_b)
+            if self.contact is not None:
+                prev, self._tip_b = self._tip_b, self.arm.tip_b()
+                self._tip_bd = tuple((a - b) / arm_dt for a, b in
+                                     zip(self._tip_b, prev, strict=True))
             if self.servo is not None:
                 self.servo.sync()
         if px4.armed:
+            f, n_b = self._arm_wrench
+            if self.contact is not None:
+                cf, ct, _wheels = self.contact.step_forces(veh.p, veh.v, veh.q, veh.w)
+                pf, pt = self._pen()
+                f = (f[0] + cf[0] + pf[0], f[1] + cf[1] + pf[1], f[2] + cf[2] + pf[2])
+                n_b = (n_b[0] + ct[0] + pt[0], n_b[1] + ct[1] + pt[1], n_b[2] + ct[2] + pt[2])
+            veh.ext_force_w, veh.ext_torque_b = f, n_b
             veh.step(self.dt_ns * 1e-9, fcu.u)
         else:
             veh.hold_still()
         if k % TRUTH_EVERY == 0:
             self.truth_t.append(self.t0_ns + t)
-            self.truth_p.append(veh.body_origin_w())
+            self.truth_p.append(o := veh.body_origin_w())
             self.truth_q.append(veh.q)
+            r = qrotate(veh.q, self._tip_b)
+            self.truth_tip.append((o[0] + r[0], o[1] + r[1], o[2] + r[2]))
+
+    def _pen(self) -> tuple[tuple, tuple]:
+        """The planes' force on the pen's tip (world) and its torque about the CoM (body): the
+        lockstep engine's model (`LockstepSim._pen`), the arm carrying the tip rigidly."""
+        veh, tip_b, tip_bd = self.vehicle, self._tip_b, self._tip_bd
+        w, com = veh.w, self.truth.com_b
+        r_w = qrotate(veh.q, tip_b)
+        o, vo = veh.body_origin_w(), veh.body_origin_velocity_w()
+        rel_w = qrotate(veh.q, (w[1] * tip_b[2] - w[2] * tip_b[1] + tip_bd[0],
+                                w[2] * tip_b[0] - w[0] * tip_b[2] + tip_bd[1],
+                                w[0] * tip_b[1] - w[1] * tip_b[0] + tip_bd[2]))
+        f_w, info = self.contact.tip_force((o[0] + r_w[0], o[1] + r_w[1], o[2] + r_w[2]),
+                                           (vo[0] + rel_w[0], vo[1] + rel_w[1],
+                                            vo[2] + rel_w[2]))
+        if not info.in_contact:
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        f_b = qrotate_inv(veh.q, f_w)
+        r = (tip_b[0] - com[0], tip_b[1] - com[1], tip_b[2] - com[2])
+        return f_w, (r[1] * f_b[2] - r[2] * f_b[1], r[2] * f_b[0] - r[0] * f_b[2],
+                     r[0] * f_b[1] - r[1] * f_b[0])
 
     def _inject(self, t: int) -> None:
         px4 = self.px4
@@ -194,6 +235,7 @@ class HilSim:
     def save_truth(self, path: str | Path) -> None:
         np.savez(path, t_ns=np.asarray(self.truth_t, dtype=np.int64),
                  p_w=np.asarray(self.truth_p), q_wb=np.asarray(self.truth_q),
+                 tip_w=np.asarray(self.truth_tip),
                  skipped_steps=self.skipped_steps, steps=self.steps)
 
 
