@@ -15,6 +15,7 @@ the descriptions say so.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import re
 import types
@@ -198,8 +199,15 @@ class ChannelSpec:
 
 def message_channels() -> list[ChannelSpec]:
     """One channel per logged message type, in the order of `msgs.TOPIC`."""
-    return [ChannelSpec(topic, SCHEMA_PREFIX + cls.__name__, dataclass_schema(cls))
-            for cls, topic in msgs.TOPIC.items()]
+    return list(_message_channels())
+
+
+@functools.cache
+def _message_channels() -> tuple[ChannelSpec, ...]:
+    # built once per process: generating them (field comments read from the source) takes
+    # ~0.1 s, which every rotated part paid while opening, a kill -9 window and a log stall
+    return tuple(ChannelSpec(topic, SCHEMA_PREFIX + cls.__name__, dataclass_schema(cls))
+                 for cls, topic in msgs.TOPIC.items())
 
 
 def viz_channels() -> list[ChannelSpec]:
