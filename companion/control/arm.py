@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 
 from companion.config.schema import config, param
+from companion.core.frozen import frozen_slots
 from companion.dynamics.arm import ArmModel
 
 Vec4 = tuple[float, float, float, float]
@@ -43,7 +43,7 @@ class ArmControlConfig:
     gripper_closed: float = param(1.0, "rad", -3.2, 3.2, "gripper servo angle when closed")
 
 
-@dataclass(frozen=True, slots=True)
+@frozen_slots  # built every tick: the fast __init__
 class JointRef:
     q: tuple[float, ...]
     qd: tuple[float, ...]

@@ -448,8 +448,9 @@ class Pipeline:
         a_app_b = qrotate_inv(est.q_wb, (a[0], a[1], a[2] + self.cfg.vehicle.gravity_mps2))
         f0_b, n0_b = self.arm_model.base_wrench_b(q, qd, jref.qdd, est.omega_b, (0.0, 0.0, 0.0),
                                                   a_app_b, at_body_origin=True)
-        f0_w = qrotate(est.q_wb, (float(f0_b[0]), float(f0_b[1]), float(f0_b[2])))
-        return f0_w, (float(n0_b[0]), float(n0_b[1]), float(n0_b[2]))
+        fx, fy, fz = f0_b.tolist()
+        nx, ny, nz = n0_b.tolist()
+        return qrotate(est.q_wb, (fx, fy, fz)), (nx, ny, nz)
 
     def _start_task(self, task: Task, t_m: float) -> None:
         if task.arm_q_rad:

@@ -121,7 +121,6 @@ class ArmModel:
         self._q = pin.neutral(self.model)
         self._v = np.zeros(self.model.nv)
         self._a = np.zeros(self.model.nv)
-        self._a_lin = self._a[0:3]
         self._tmp3 = np.zeros(3)
         self._g_w = np.array([0.0, 0.0, -gravity_mps2])
         self._fext = pin.StdVec_Force()
@@ -220,11 +219,10 @@ class ArmModel:
         callers that already have it without a rotation matrix."""
         qb, v, a = self._q, self._v, self._a
         qb[_ARM_Q0:] = q
-        v[3:6] = omega_b
-        v[_ARM_V0:] = qd
-        a[3:6] = domega_b
-        a[_ARM_V0:] = qdd
-        self._a_lin[:] = a_app_b
+        # one assignment per buffer (each costs a conversion): v = (0, omega, qd) with the
+        # base's linear velocity left at 0, a = (a_app, domega, qdd)
+        v[3:] = (*omega_b, *qd)
+        a[:] = (*a_app_b, *domega_b, *qdd)
         if f_tip_5 is None and n_tip_5 is None:
             tau = pin.rnea(self.model, self._rdata, qb, v, a)
         else:

@@ -41,6 +41,19 @@ _P, _V, _TH, _BG, _BA = 0, 3, 6, 9, 12
 _NOM = 16
 _MEAS_IDX = (0, 1, 2, 6, 7, 8)  # error-state components the mocap pose observes
 _MEAS_COLS = np.array(_MEAS_IDX, dtype=np.intp)
+_MEAS_ENUM = tuple(enumerate(_MEAS_IDX))
+
+try:
+    from numpy.linalg import _umath_linalg
+
+    def _inv(a: np.ndarray) -> np.ndarray:
+        """`np.linalg.inv`'s own LAPACK kernel without the `errstate` context it enters per call
+        (over half its cost for a 6x6): the same result, bit for bit. That context only turns a
+        singular matrix into LinAlgError; the innovation covariance H P Hᵀ + R cannot be
+        singular (R is positive definite, P is a covariance, its inputs are finite)."""
+        return _umath_linalg.inv(a, signature="d->d")
+except ImportError:  # pragma: no cover -- a numpy without the private module
+    _inv = np.linalg.inv
 
 
 # An IMU gap this long is a stall: one sample integrated across it would cost more than a restart
@@ -148,7 +161,14 @@ class ErrorStateKF(ExtendedKalmanFilter):
         n[3] = vx + awx * dt
         n[4] = vy + awy * dt
         n[5] = vz + awz * dt
-        n[6:10] = qnormalize(qmul((qw, qx, qy, qz), qexp(wx, wy, wz)))
+        # n[6:10] = qnormalize(qmul(q, qexp(w dt))), inlined with the same arithmetic
+        ew, ex, ey, ez = qexp(wx, wy, wz)
+        rw = qw * ew - qx * ex - qy * ey - qz * ez
+        rx = qw * ex + qx * ew + qy * ez - qz * ey
+        ry = qw * ey - qx * ez + qy * ew + qz * ex
+        rz = qw * ez + qx * ey - qy * ex + qz * ew
+        nq = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
+        n[6:10] = (rw / nq, rx / nq, ry / nq, rz / nq)
         # F = I + Fc dt: dv/dθ = -R[a]x dt, dv/db_a = -R dt, dθ/dθ = I - [ω dt]x, dθ/db_g = -I dt
         self._Fv[_F_IDX] = (
             dt, dt, dt,
@@ -187,7 +207,8 @@ class ErrorStateKF(ExtendedKalmanFilter):
         folded in, and without its two defensive copies of x and P per call: P is never
         mutated in place here, so the prior is the new P itself."""
         self.predict_x(u)
-        P = np.dot(self.F, self.P).dot(self.F.T)
+        F = self.F
+        P = F @ self.P @ F.T  # the same products as filterpy's dot(F, P).dot(F.T)
         P += self.Q
         self.P = P = (P + P.T) * 0.5
         self.x_prior = self.x
@@ -222,8 +243,8 @@ class ErrorStateKF(ExtendedKalmanFilter):
         P = self.P
         PHT = P.take(_MEAS_COLS, 1)  # P Hᵀ
         self.S = S = PHT.take(_MEAS_COLS, 0) + self.R  # H P Hᵀ + R
-        self.SI = np.linalg.inv(S)
-        self.K = K = PHT @ self.SI
+        self.SI = SI = _inv(S)
+        self.K = K = PHT @ SI
         I_KH = self._I - K @ self.H
         P = I_KH @ P @ I_KH.T
         P += (K * self._R_diag) @ K.T  # K R Kᵀ
@@ -468,8 +489,8 @@ class Ekf:
         y = (p_m[0] - n[0], p_m[1] - n[1], p_m[2] - n[2], r[0], r[1], r[2])
         d = kf.P.diagonal().tolist()
         # PX4-style test ratio per axis: innov² / (gate² · innov_var); any > 1 rejects
-        ratio = max(y[k] * y[k] / (self._gate2 * (d[i] + self._R_diag[k]))
-                    for k, i in enumerate(_MEAS_IDX))
+        g2, rd = self._gate2, self._R_diag
+        ratio = max([y[k] * y[k] / (g2 * (d[i] + rd[k])) for k, i in _MEAS_ENUM])
         self.last_test_ratio = ratio
         if ratio > 1.0:
             self.counters.gated += 1

@@ -12,12 +12,14 @@ which is what makes logs deterministic and replay bit exact.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
+
+from companion.core.frozen import frozen_slots
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # w, x, y, z
 
-_msg = dataclass(frozen=True, slots=True, kw_only=True)
+_msg = frozen_slots(kw_only=True)
 NAN = float("nan")
 
 

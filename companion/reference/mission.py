@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from companion.config.params import CompanionConfig, SurfaceConfig, Task
 from companion.config.schema import ConfigError
 from companion.control.terrestrial import feasible_heading_rad
+from companion.core.frozen import frozen_slots
 from companion.dynamics.rolling import Surface
 from companion.reference.trajectory import RefSample, _Circle, _Hold, _Line, flight_segments
 
@@ -67,7 +68,7 @@ class KnownSurface:
         return math.atan2(-n[1], -n[0]) if math.hypot(n[0], n[1]) > 1e-9 else 0.0
 
 
-@dataclass(frozen=True, slots=True)
+@frozen_slots  # built every tick: the fast __init__
 class MissionSample:
     ref: RefSample  # the vehicle's reference
     tip: tuple[Vec3, Vec3, Vec3] | None  # the tip's (p, v, a) on a drawing task

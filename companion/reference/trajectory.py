@@ -10,15 +10,15 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
 
 from companion.config.params import ReferenceConfig, Task
+from companion.core.frozen import frozen_slots
 
 Vec3 = tuple[float, float, float]
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True, slots=True)
+@frozen_slots  # built every tick: the fast __init__
 class RefSample:
     p_w: Vec3
     v_w: Vec3
