@@ -10,6 +10,7 @@ nominal parameters; the truth is read only by the recorder that feeds the metric
 
 from __future__ import annotations
 
+import gc
 import heapq
 import math
 import time
@@ -157,79 +158,88 @@ class LockstepSim:
         clock = time.perf_counter_ns
         faults = self.faults if self.faults.any else None
         wall0 = time.perf_counter()
-        for k in range(n_steps):
-            t = k * dt_ns
-            if t >= next_imu:
-                m = imu.sample(t, veh)
-                if faults is not None:
-                    m = faults.imu(m)
-                if m is not None:
-                    box.put(m)
-                next_imu += imu.period_ns
-            if t >= next_att:
-                box.put(att.sample(t, veh))
-                next_att += att.period_ns
-            if t >= mocap.next_ns:
-                m = mocap.sample(t, veh)
-                if m is not None:
-                    box.put(m if faults is None else faults.mocap(m))
-            if t >= next_servo:
-                box.put(arm.sample(t))
-                next_servo += arm.period_ns
-            if t >= next_tick and not (faults is not None and faults.tick_stalled(t)):
-                inputs = box.drain(t)
-                c0 = clock()
-                out = pipe.step(t, inputs)
-                compute.append(clock() - c0)
-                if log is not None:
-                    for msg in inputs:
-                        log(msg, msg.header.recv_ns)
-                    _log_outputs(log, out, t)
-                if out.joint_goals is not None:  # written on the bus's next cycle
-                    jg = out.joint_goals
-                    arm.set_goals(jg.q, (t + bus_ns) * 1e-9)
-                    if jg.gripper is not None:
-                        closed = abs(jg.gripper - self._grip_closed) < abs(
-                            jg.gripper - self._grip_open)
-                        arm.set_gripper(closed, (t + bus_ns) * 1e-9)
-                if self.objects:
-                    tip = arm.tip_w(veh.body_origin_w(), rotmat(veh.q))
-                    for obj in self.objects:
-                        obj.update(t * 1e-9, tip, arm.gripper_closed, arm)
-                if out.setpoint is not None:
-                    n_sp += 1
-                    heapq.heappush(pending, (t + link.delay_ns(), n_sp, out.setpoint))
-                events.extend(out.events)
-                self._record(trace, t, out)
-                next_tick += tick_ns
-                if next_tick <= t:  # the host stalled: count it, restart the schedule from now
-                    self._overrun(t, t - next_tick + tick_ns, log)
-                    next_tick = t + tick_ns
-            while pending and pending[0][0] <= t:
-                sp = heapq.heappop(pending)[2]
-                fcu.set_setpoint(sp.q_wb, sp.thrust, t * 1e-9)
-            if t >= next_fcu:
-                w = veh.w
-                gyro = (w[0] + fsig * fnoise(), w[1] + fsig * fnoise(), w[2] + fsig * fnoise())
-                fcu.update(t * 1e-9, att.q_est(veh), gyro)
-                next_fcu += fcu_period
-            if k % arm_every == 0:
-                arm_f, arm_t = arm.step_q(arm_dt, veh.q, veh.w, veh.domega_b,
-                                          veh.specific_force_b)
+        # the collector paused for the run, as the replay does: the loop makes no garbage
+        # cycles of note, and generation-0 passes over its growing trace cost a few per cent
+        gc_was = gc.isenabled()
+        gc.disable()
+        try:
+            for k in range(n_steps):
+                t = k * dt_ns
+                if t >= next_imu:
+                    m = imu.sample(t, veh)
+                    if faults is not None:
+                        m = faults.imu(m)
+                    if m is not None:
+                        box.put(m)
+                    next_imu += imu.period_ns
+                if t >= next_att:
+                    box.put(att.sample(t, veh))
+                    next_att += att.period_ns
+                if t >= mocap.next_ns:
+                    m = mocap.sample(t, veh)
+                    if m is not None:
+                        box.put(m if faults is None else faults.mocap(m))
+                if t >= next_servo:
+                    box.put(arm.sample(t))
+                    next_servo += arm.period_ns
+                if t >= next_tick and not (faults is not None and faults.tick_stalled(t)):
+                    inputs = box.drain(t)
+                    c0 = clock()
+                    out = pipe.step(t, inputs)
+                    compute.append(clock() - c0)
+                    if log is not None:
+                        for msg in inputs:
+                            log(msg, msg.header.recv_ns)
+                        _log_outputs(log, out, t)
+                    if out.joint_goals is not None:  # written on the bus's next cycle
+                        jg = out.joint_goals
+                        arm.set_goals(jg.q, (t + bus_ns) * 1e-9)
+                        if jg.gripper is not None:
+                            closed = abs(jg.gripper - self._grip_closed) < abs(
+                                jg.gripper - self._grip_open)
+                            arm.set_gripper(closed, (t + bus_ns) * 1e-9)
+                    if self.objects:
+                        tip = arm.tip_w(veh.body_origin_w(), rotmat(veh.q))
+                        for obj in self.objects:
+                            obj.update(t * 1e-9, tip, arm.gripper_closed, arm)
+                    if out.setpoint is not None:
+                        n_sp += 1
+                        heapq.heappush(pending, (t + link.delay_ns(), n_sp, out.setpoint))
+                    events.extend(out.events)
+                    self._record(trace, t, out)
+                    next_tick += tick_ns
+                    if next_tick <= t:  # the host stalled: count it, restart the schedule from now
+                        self._overrun(t, t - next_tick + tick_ns, log)
+                        next_tick = t + tick_ns
+                while pending and pending[0][0] <= t:
+                    sp = heapq.heappop(pending)[2]
+                    fcu.set_setpoint(sp.q_wb, sp.thrust, t * 1e-9)
+                if t >= next_fcu:
+                    w = veh.w
+                    n0, n1, n2 = fnoise.take(3)  # the same draws as three calls, in one
+                    gyro = (w[0] + fsig * n0, w[1] + fsig * n1, w[2] + fsig * n2)
+                    fcu.update(t * 1e-9, att.q_est(veh), gyro)
+                    next_fcu += fcu_period
+                if k % arm_every == 0:
+                    arm_f, arm_t = arm.step_q(arm_dt, veh.q, veh.w, veh.domega_b,
+                                              veh.specific_force_b)
+                    if has_planes:
+                        prev, tip_b = tip_b, arm.tip_b()
+                        tip_bd = tuple((a - b) / arm_dt for a, b in zip(tip_b, prev, strict=True))
+                        self.tip_b = tip_b
                 if has_planes:
-                    prev, tip_b = tip_b, arm.tip_b()
-                    tip_bd = tuple((a - b) / arm_dt for a, b in zip(tip_b, prev, strict=True))
-                    self.tip_b = tip_b
-            if has_planes:
-                cf, ct, _wheels = contact.step_forces(veh.p, veh.v, veh.q, veh.w)
-                pf_w, pt_b = self._pen(tip_b, tip_bd, com)
-                veh.ext_force_w = (arm_f[0] + cf[0] + pf_w[0], arm_f[1] + cf[1] + pf_w[1],
-                                   arm_f[2] + cf[2] + pf_w[2])
-                veh.ext_torque_b = (arm_t[0] + ct[0] + pt_b[0], arm_t[1] + ct[1] + pt_b[1],
-                                    arm_t[2] + ct[2] + pt_b[2])
-            else:
-                veh.ext_force_w, veh.ext_torque_b = arm_f, arm_t
-            veh.step(dt, fcu.u)
+                    cf, ct, _wheels = contact.step_forces(veh.p, veh.v, veh.q, veh.w)
+                    pf_w, pt_b = self._pen(tip_b, tip_bd, com)
+                    veh.ext_force_w = (arm_f[0] + cf[0] + pf_w[0], arm_f[1] + cf[1] + pf_w[1],
+                                       arm_f[2] + cf[2] + pf_w[2])
+                    veh.ext_torque_b = (arm_t[0] + ct[0] + pt_b[0], arm_t[1] + ct[1] + pt_b[1],
+                                        arm_t[2] + ct[2] + pt_b[2])
+                else:
+                    veh.ext_force_w, veh.ext_torque_b = arm_f, arm_t
+                veh.step(dt, fcu.u)
+        finally:
+            if gc_was:
+                gc.enable()
         wall = time.perf_counter() - wall0
         occl = [(a * 1e-9, b * 1e-9) for a, b in mocap.occlusions]
         counters = {"ekf": self.pipeline.ekf.counters.as_dict(),

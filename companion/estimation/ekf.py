@@ -210,7 +210,9 @@ class ErrorStateKF(ExtendedKalmanFilter):
         F = self.F
         P = F @ self.P @ F.T  # the same products as filterpy's dot(F, P).dot(F.T)
         P += self.Q
-        self.P = P = (P + P.T) * 0.5
+        P = P + P.T  # (P + Pᵀ) / 2, halved in place: one temporary fewer
+        P *= 0.5
+        self.P = P
         self.x_prior = self.x
         self.P_prior = P
 
@@ -248,7 +250,9 @@ class ErrorStateKF(ExtendedKalmanFilter):
         I_KH = self._I - K @ self.H
         P = I_KH @ P @ I_KH.T
         P += (K * self._R_diag) @ K.T  # K R Kᵀ
-        self.P = (P + P.T) * 0.5  # symmetrised, as after every step
+        P = P + P.T  # symmetrised, as after every step
+        P *= 0.5
+        self.P = P
         return K.dot(y).tolist()
 
     def symmetrize(self) -> None:
@@ -328,18 +332,19 @@ class Ekf:
         if not self._valid(msg):
             self.counters.invalid += 1
             return False
-        q_m = qcanonical(qnormalize(msg.q_wb))
         p_m = msg.p_w
         stamp = msg.header.stamp_ns
         if not self._initialised:
-            self._initialise(stamp, p_m, q_m)
+            self._initialise(stamp, p_m, qcanonical(qnormalize(msg.q_wb)))
             return True
-        if self._last_fused_ns is not None and stamp <= self._last_fused_ns:
+        last = self._last_fused_ns
+        if last is not None and stamp <= last:
             self.counters.too_old += 1
             return False
-        if self._last_fused_ns is not None and stamp - self._last_fused_ns < self._min_gap_ns:
+        if last is not None and stamp - last < self._min_gap_ns:
             self.counters.decimated += 1  # see EkfConfig.mocap_fuse_hz
             return False
+        q_m = qcanonical(qnormalize(msg.q_wb))  # only for the half of the poses fused
         if self.cfg.latency_compensation and stamp > self._t_ns:
             # newer than every IMU sample (mocap faster than the IMU link): hold it until the
             # IMU passes its stamp rather than extrapolating on stale rates
