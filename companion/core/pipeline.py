@@ -107,7 +107,7 @@ class Pipeline:
         dt = self.cfg.tick_period_ns * 1e-9 if self.last_t_ns is None else (
             (t_ns - self.last_t_ns) * 1e-9)
         self.last_t_ns = t_ns
-        consumed = tuple((m.header.source, m.header.seq) for m in inputs)
+        consumed = tuple([(m.header.source, m.header.seq) for m in inputs])
         inputs = admit(t_ns, inputs, self.diags)  # non-finite or absurd: counted, logged
         imu = [m for m in inputs if isinstance(m, ImuSample)]
         for msg in inputs:

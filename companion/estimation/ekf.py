@@ -412,8 +412,8 @@ class Ekf:
         return self.kf.P.copy()
 
     def pos_std_m(self) -> float:
-        d0, d1, d2 = self.kf.P.diagonal()[:3].tolist()
-        return math.sqrt(max(d0, d1, d2))
+        item = self.kf.P.item  # P[0,0], P[1,1], P[2,2] as floats, no view or list
+        return math.sqrt(max(item(0), item(16), item(32)))
 
     def estimate(self, t_ns: int, stamp: Header) -> StateEstimate | None:
         """The state at t_ns, extrapolated from the latest IMU sample (at most
@@ -452,7 +452,8 @@ class Ekf:
     def _valid(self, msg: MocapPose) -> bool:
         if not msg.valid or msg.body_id != self.cfg.mocap_body_id:
             return False
-        if not (_finite3(msg.p_w) and all(math.isfinite(c) for c in msg.q_wb)):
+        q = msg.q_wb
+        if not (_finite3(msg.p_w) and len(q) == 4 and _finite3(q) and math.isfinite(q[3])):
             return False
         return abs(qnorm(msg.q_wb) - 1.0) < 0.01  # a corrupt pose, not a rotation
 
@@ -492,10 +493,10 @@ class Ekf:
         q = (n[6], n[7], n[8], n[9])
         r = qlog(qmul(qconj(q), q_m))  # antipodal-safe: the shortest rotation
         y = (p_m[0] - n[0], p_m[1] - n[1], p_m[2] - n[2], r[0], r[1], r[2])
-        d = kf.P.diagonal().tolist()
+        d = kf.P.item  # P[i, i] is d(16 i)
         # PX4-style test ratio per axis: innov² / (gate² · innov_var); any > 1 rejects
         g2, rd = self._gate2, self._R_diag
-        ratio = max([y[k] * y[k] / (g2 * (d[i] + rd[k])) for k, i in _MEAS_ENUM])
+        ratio = max([y[k] * y[k] / (g2 * (d(16 * i) + rd[k])) for k, i in _MEAS_ENUM])
         self.last_test_ratio = ratio
         if ratio > 1.0:
             self.counters.gated += 1
