@@ -186,6 +186,7 @@ class Pipeline:
         if self._imu_stale:  # the loop above ran on a frozen estimate: not that
             setpoint = self._blind_setpoint(hdr, mode)
         nan = math.nan
+        incl, conf, force_n = self._mhe_debug()
         debug = ControlDebug(
             header=hdr, mode=mode, p_ref_w=ref.p_w, v_ref_w=ref.v_w, a_ref_w=ref.a_w,
             yaw_ref=ref.yaw, force_w=force_w, arm_force_w=f0_w, arm_torque_b=n0_b,
@@ -196,7 +197,8 @@ class Pipeline:
             heading_rad=info.alpha_rad if info else nan,
             heading_sp_rad=info.alpha_sp_rad if info else nan,
             thrust_shortfall_n=info.shortfall_n if info else nan,
-            **self._mhe_debug())
+            # passed by name, not as **kwargs (which would pack every argument into a dict)
+            inclination_est_rad=incl, inclination_conf=conf, contact_force_est_n=force_n)
         return self._outputs(hdr, setpoint, self._joint_goals(hdr, t_m), est, debug, record,
                              events)
 
@@ -359,13 +361,14 @@ class Pipeline:
     def _known_inclination(self, name: str) -> bool:
         return next((s.inclination_known for s in self.cfg.surfaces if s.name == name), True)
 
-    def _mhe_debug(self) -> dict:
+    def _mhe_debug(self) -> tuple[float, float, float]:
+        """(inclination_est_rad, inclination_conf, contact_force_est_n): NaN without a
+        solution, as ControlDebug's defaults."""
         sol = self.mhe_solution
         if sol is None:
-            return {}
-        return {"inclination_est_rad": sol.inclination_rad,
-                "inclination_conf": 1.0 if sol.converged else sol.confidence,
-                "contact_force_est_n": math.sqrt(sum(f * f for f in sol.force_w))}
+            return math.nan, math.nan, math.nan
+        return (sol.inclination_rad, 1.0 if sol.converged else sol.confidence,
+                math.sqrt(sum(f * f for f in sol.force_w)))
 
     def _exhausted(self, t_ns: int) -> bool:
         return (self._short_since is not None and

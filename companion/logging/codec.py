@@ -70,7 +70,8 @@ def encode(msg: Any) -> bytes:
     cls = type(msg)
     if cls in _NONFINITE_SEEN:
         return orjson.dumps(_PLAINERS[cls](msg))
-    data = orjson.dumps(msg)
+    to_dict = _DICTERS.get(cls)
+    data = orjson.dumps(msg if to_dict is None else to_dict(msg))
     if b"null" in data:
         count = _NONE_COUNTERS.get(cls)
         if count is None or data.count(b"null") != count(msg):
@@ -122,6 +123,9 @@ def _plainer(cls: type) -> Callable[[Any], Any]:
         elif h is not None and dataclasses.is_dataclass(h) and _has_float_hint(h, top=True):
             env[f"_p_{f.name}"] = _plainer(h)
             expr = f"_p_{f.name}({v})"
+        elif h is not None and dataclasses.is_dataclass(h) and (sub := _dicter(h)) is not None:
+            env[f"_d_{f.name}"] = sub  # a message without floats (the header): as a dict
+            expr = f"_d_{f.name}({v})"
         elif h is not None and not _has_float_hint(h, top=True):
             expr = v  # ints, strings, bools, tuples and messages of them: orjson writes them
         else:
@@ -133,6 +137,40 @@ def _plainer(cls: type) -> Callable[[Any], Any]:
     src = "def plain(m):\n    return {" + ", ".join(items) + "}\n"
     exec(compile(src, f"<plain {cls.__name__}>", "exec"), env)
     return env["plain"]
+
+
+def _dicter(cls: type) -> Callable[[Any], dict] | None:
+    """A generated message -> dict of its fields in order, nested messages as dicts, for
+    orjson: it writes a dict about ten times faster than a slotted dataclass (which it reads
+    field by field through the descriptors), and the bytes are the same. None for a type
+    with a field it would not handle the same way (a tuple of messages): orjson takes those."""
+    hints = typing.get_type_hints(cls)
+    env: dict[str, Any] = {}
+    items = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        opt = _optional(hint)
+        inner = [a for a in typing.get_args(hint) if a is not type(None)] if opt else [hint]
+        if len(inner) != 1:
+            return None
+        h = inner[0]
+        v = f"m.{f.name}"
+        if dataclasses.is_dataclass(h):
+            sub = _dicter(h)
+            if sub is None:
+                return None
+            env[f"_d_{f.name}"] = sub
+            expr = f"_d_{f.name}({v})"
+            if opt:
+                expr = f"(None if (x := {v}) is None else _d_{f.name}(x))"
+        elif _holds_message(h):  # a message inside a tuple: not needed so far
+            return None
+        else:
+            expr = v  # numbers, strings, tuples of them, None: orjson writes them as they are
+        items.append(f"{f.name!r}: {expr}")
+    src = "def to_dict(m):\n    return {" + ", ".join(items) + "}\n"
+    exec(compile(src, f"<dict {cls.__name__}>", "exec"), env)
+    return env["to_dict"]
 
 
 def _float_tuple_hint(hint: Any) -> bool:
@@ -161,6 +199,11 @@ def _holds_none_or_message(hint: Any) -> bool:
     if hint is type(None) or dataclasses.is_dataclass(hint):
         return True
     return any(_holds_none_or_message(a) for a in typing.get_args(hint) if a is not Ellipsis)
+
+
+def _holds_message(hint: Any) -> bool:
+    return any(dataclasses.is_dataclass(a) or _holds_message(a)
+               for a in typing.get_args(hint) if a is not Ellipsis)
 
 
 def _none_counter(cls: type) -> Callable[[Any], int] | None:
@@ -394,8 +437,11 @@ def to_plain(msg: Any) -> Any:
 # build every decoder at import: a bad hint in msgs fails here, not in the middle of a replay
 _NONE_COUNTERS: dict[type, Callable[[Any], int]] = {}
 _PLAINERS: dict[type, Callable[[Any], Any]] = {}
+_DICTERS: dict[type, Callable[[Any], dict]] = {}
 for _cls in MESSAGE_TYPES.values():
     _dataclass_decoder(_cls)
     _PLAINERS[_cls] = _plainer(_cls)
+    if (_to_dict := _dicter(_cls)) is not None:
+        _DICTERS[_cls] = _to_dict
     if (_counter := _none_counter(_cls)) is not None:
         _NONE_COUNTERS[_cls] = _counter

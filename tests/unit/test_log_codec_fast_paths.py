@@ -1,6 +1,7 @@
 """The codec's fast paths give the bytes of its slow, generic one: the None count that keeps
 messages with None fields on orjson's direct path, the generated plainers for non-finite
-floats, the decoders that set slots directly."""
+floats, the generated message -> dict functions orjson writes fast, the decoders that set
+slots directly."""
 
 from __future__ import annotations
 
@@ -57,6 +58,8 @@ def test_encode_equals_the_generic_slow_path(cls, data):
     assert codec.encode(msg) == slow(msg)
     if cls in codec._PLAINERS:
         assert orjson.dumps(codec._PLAINERS[cls](msg)) == slow(msg)
+    if cls in codec._DICTERS:  # the dict orjson writes fast: its own dataclass bytes
+        assert orjson.dumps(codec._DICTERS[cls](msg)) == orjson.dumps(msg)
     if cls in codec._NONE_COUNTERS:
         plain = orjson.dumps(msg)
         # a None count equal to the nulls means no non-finite float hides behind a null
