@@ -63,7 +63,8 @@ def admit(t_ns: int, inputs: Sequence[InputMsg], diags: Diagnostics) -> list[Inp
 
 
 def _finite(v) -> bool:
-    return all(math.isfinite(x) for x in v)
+    s = sum(v)  # finite iff every value is (but for an overflow, which takes the slow check)
+    return s - s == 0.0 or all(math.isfinite(x) for x in v)
 
 
 def setpoint_ok(sp: AttitudeSetpoint) -> bool:

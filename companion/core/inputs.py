@@ -35,13 +35,17 @@ BATTERY_MAX_V = 60.0
 
 
 def _finite(v) -> bool:
-    return all(math.isfinite(x) for x in v)
+    # every input of every tick passes here: the sum first (x - x is 0.0 for a finite sum and
+    # NaN if any value is NaN or infinite), one by one only when it is not finite (or overflows)
+    s = sum(v)
+    return s - s == 0.0 or all(math.isfinite(x) for x in v)
 
 
 def _vec(name: str, v, limit: float, unit: str) -> str | None:
     if len(v) != 3 or not _finite(v):
         return f"{name} {list(v)} is not three finite numbers"
-    if max(abs(x) for x in v) > limit:
+    x, y, z = v
+    if abs(x) > limit or abs(y) > limit or abs(z) > limit:
         return f"{name} {list(v)} is beyond the {limit:.4g} {unit} a sensor can report"
     return None
 
@@ -49,7 +53,8 @@ def _vec(name: str, v, limit: float, unit: str) -> str | None:
 def _quat(name: str, q) -> str | None:
     if len(q) != 4 or not _finite(q):
         return f"{name} {list(q)} is not four finite numbers"
-    n = math.sqrt(sum(c * c for c in q))
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
     if abs(n - 1.0) > QUAT_NORM_TOL:
         return f"{name} has norm {n:.4g}, not a rotation"
     return None
