@@ -68,7 +68,11 @@ def _finite(v) -> bool:
 
 
 def setpoint_ok(sp: AttitudeSetpoint) -> bool:
-    n = math.sqrt(sum(c * c for c in sp.q_wb)) if _finite(sp.q_wb) else math.nan
+    q = sp.q_wb
+    n = math.nan
+    if len(q) == 4 and _finite(q):
+        w, x, y, z = q
+        n = math.sqrt(w * w + x * x + y * y + z * z)
     return abs(n - 1.0) < 0.01 and math.isfinite(sp.thrust) and 0.0 <= sp.thrust <= 1.0 \
         and math.isfinite(sp.thrust_n)
 
