@@ -8,7 +8,7 @@ period, since a 240 Hz stream drifts through a 250 Hz grid). This is data-driven
 mocap-based controllers commonly do it, bounded both ways:
 - no two ticks closer than `min_interval`: a burst of poses after a stall (or a duplicate
   stream) makes one tick, at the earliest `last + min_interval`, and the controllers' dt has a
-  floor;
+  floor (the fallback grid's ticks keep it too: a grid tick run late is not followed at once);
 - no fresh pose within `max_interval` of the last tick (mocap lost, a dropped frame): the timer
   ticks, and keeps ticking on the drift-free `period` grid (next = due + period) until poses
   return, so the EKF coasts and the failsafes run at the nominal rate.
@@ -71,8 +71,8 @@ class Ticker:
 
     def on_pose(self) -> None:
         """A fresh pose of the EKF's body is in the mailbox: tick now, or as soon as allowed."""
-        if self.trigger != "mocap" or self._loop is None:
-            return
+        if self.trigger != "mocap" or self._loop is None or self.last_ns is None:
+            return  # not ticking (yet, or any more: the first tick failed)
         now = self.clock.now_ns()
         earliest = self.last_ns + self.min_ns
         if now >= earliest:
@@ -124,4 +124,6 @@ class Ticker:
             if after > nxt + period:  # the tick itself overran
                 self._overran(after - nxt)
                 nxt = after + period
+            if self.trigger == "mocap":  # the floor holds for the grid's ticks too (a tick
+                nxt = max(nxt, now + self.min_ns)  # run late is not followed at once)
         self._arm(nxt)
