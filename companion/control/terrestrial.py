@@ -130,7 +130,10 @@ class TerrestrialConfig:
                                desc="when eq. 18's ||F|| is too small: raise it to the least "
                                "feasible thrust, or keep it and saturate the x_r component")
     thrust_limit_frac: float = param(0.9, "", 0.1, 1.0, "cap, fraction of the maximum thrust")
-    min_normal_force_n: float = param(2.0, "N", 0.0, 50.0, "least normal force kept (contact)")
+    min_normal_force_n: float = param(10.0, "N", 0.0, 50.0,
+                                      "least normal force kept: its side friction (mu_s N, "
+                                      "~6 N) holds the pen's drag and the arm's reaction "
+                                      "across the wheels; at 2 N they slid the vehicle sideways")
 
     mu_roll: float = param(0.03, "", 0.0, 0.5, "rolling friction mu_r (eq. 9), nominal")
     mu_static: float = param(0.6, "", 0.05, 2.0, "static friction limit mu_s (eq. 12), nominal")
