@@ -100,6 +100,9 @@ class TerrestrialConfig:
     k_los_offset: float = param(1.1051, "", 0.0, 20.0, "eq. 17b offset (K on the floor)")
     los_lookahead_s: float = param(0.5, "s", 0.0, 5.0,
                                    "LOS target: the reference point this far ahead (p_d + T v_d)")
+    los_min_lead_m: float = param(0.05, "m", 0.0, 1.0,
+                                  "the LOS point is at least this far ahead on the reference "
+                                  "(where the reference stops and reverses)")
     los_min_dist_m: float = param(0.01, "m", 1e-4, 1.0,
                                   "hold the heading while the LOS target is closer than this")
     turn_rate_ff: float = param(1.0, "", 0.0, 1.0,
@@ -130,11 +133,7 @@ class TerrestrialConfig:
                                desc="when eq. 18's ||F|| is too small: raise it to the least "
                                "feasible thrust, or keep it and saturate the x_r component")
     thrust_limit_frac: float = param(0.9, "", 0.1, 1.0, "cap, fraction of the maximum thrust")
-    min_normal_force_n: float = param(10.0, "N", 0.0, 50.0,
-                                      "least normal force kept: its side friction (mu_s N, "
-                                      "~6 N) holds the pen's drag and the arm's reaction "
-                                      "across the wheels; at 2 N they slid the vehicle sideways")
-
+    min_normal_force_n: float = param(2.0, "N", 0.0, 50.0, "least normal force kept (contact)")
     mu_roll: float = param(0.03, "", 0.0, 0.5, "rolling friction mu_r (eq. 9), nominal")
     mu_static: float = param(0.6, "", 0.05, 2.0, "static friction limit mu_s (eq. 12), nominal")
     lateral_friction_use: float = param(0.7, "", 0.1, 1.0,
@@ -173,6 +172,11 @@ class TerrestrialInfo:
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _wrap_line(a: float) -> float:
+    """An angle between lines (mod pi), in [-pi/2, pi/2)."""
+    return (a + 0.5 * math.pi) % math.pi - 0.5 * math.pi
 
 
 def _dot(a: Vec3, b: Vec3) -> float:
@@ -288,13 +292,14 @@ class TerrestrialController:
         self.alpha_sp: float | None = None  # heading setpoint sent (rate limited)
         self.alpha_law = 0.0  # eq. 17 integrated
         self.q_prev: float | None = None
+        self.travel_w: Vec3 | None = None  # the reference's last direction of motion (unit)
         self.saturated = False
         self.a_cmd_w: Vec3 = (0.0, 0.0, 0.0)
 
     def update(self, dt: float, p_w: Vec3, v_w: Vec3, q_wb: Quat, ref: RefSample,
                surface: Surface, arm_force_w: Vec3 = (0.0, 0.0, 0.0),
                arm_torque_b: Vec3 = (0.0, 0.0, 0.0), mass_kg: float = 2.22,
-               ) -> tuple[Quat, float, TerrestrialInfo]:
+               min_normal_n: float = 0.0) -> tuple[Quat, float, TerrestrialInfo]:
         """Returns (attitude setpoint q_wb, collective thrust in N, info).
 
         `mass_kg` as in the aerial controller: the chassis alone when `arm_force_w` carries the
@@ -339,7 +344,22 @@ class TerrestrialController:
         k = k_los(c, gamma)
         if self.alpha_sp is None:
             self.alpha_sp = self.alpha_law = alpha
-        target = tuple(ref.p_w[i] + c.los_lookahead_s * ref.v_w[i] - p_w[i] for i in range(3))
+        # the LOS point: on the reference, ahead along its motion by los_lookahead_s of it but
+        # at least los_min_lead_m. Where the reference stops to roll back (a lens' top and
+        # bottom) the point then jumps from ahead of the vehicle to behind it in one tick --
+        # q turns by ~pi, a reversal of the line's direction, not a turn of the line, and is
+        # taken mod pi below -- instead of sweeping round the vehicle through the tracking
+        # error, which K would amplify into a heading (K - 1) pi off
+        v_in = _in_plane(ref.v_w, n)
+        speed = math.sqrt(_dot(v_in, v_in))
+        if speed > 1e-3:
+            self.travel_w = tuple(x / speed for x in v_in)
+        if self.travel_w is None:
+            lead = tuple(c.los_lookahead_s * x for x in ref.v_w)
+        else:
+            lead = tuple(max(c.los_lookahead_s * speed, c.los_min_lead_m) * x
+                         for x in self.travel_w)
+        target = tuple(ref.p_w[i] + lead[i] - p_w[i] for i in range(3))
         d = _in_plane(target, n)
         q = in_plane_angle(surface, d) if math.sqrt(_dot(d, d)) >= c.los_min_dist_m else None
         # the reference's own turn rate, (v_d x a_d) . n / |v_d|^2 (0 when it is not moving)
@@ -352,7 +372,7 @@ class TerrestrialController:
             w_ref = _dot(vxa, n) / vd2
         if q is not None and self.q_prev is not None:
             # eq. 17, plus (1 - K) w_ref so that a steady turn needs no heading error
-            self.alpha_law = _wrap(self.alpha_law + k * _wrap(q - self.q_prev)
+            self.alpha_law = _wrap(self.alpha_law + k * _wrap_line(q - self.q_prev)
                                    + c.turn_rate_ff * (1.0 - k) * w_ref * dt)
         # lead for PX4's yaw lag, then the rate limit -- on the output only, so that clipped
         # noise never accumulates in the law's state (it would random-walk)
@@ -384,7 +404,7 @@ class TerrestrialController:
         lateral = max(abs(lateral), abs(-m * g * y_sp[2] + f_arm[1]))
         x_r_b = qrotate_inv(q_wb, x_r)
         tau_x = _dot(arm_torque_b, x_r_b)  # carried by the wheels (eq. 12, 4th row)
-        f_req = max(c.min_normal_force_n, abs(lateral) / (c.mu_static * c.lateral_friction_use),
+        f_req = max(c.min_normal_force_n, min_normal_n, abs(lateral) / (c.mu_static * c.lateral_friction_use),
                     abs(tau_x) / c.half_track_m)
         u18 = thrust_eq18(c, gamma, m, g)
         sol = solve_thrust_pitch(a0, n0, c.mu_roll * s, f_req, u18, self.u_max,
