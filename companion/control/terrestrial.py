@@ -305,6 +305,7 @@ class TerrestrialController:
         `mass_kg` as in the aerial controller: the chassis alone when `arm_force_w` carries the
         arm's reaction (its weight included), chassis plus arm when the arm is a rigid mass.
         `arm_torque_b` is the arm's torque on the vehicle in body axes about the body origin.
+        `min_normal_n` raises the least normal force (drawing: the pen's drag across).
         """
         c, g, m = self.cfg, self.g, mass_kg
         n = surface.normal_w
@@ -346,14 +347,18 @@ class TerrestrialController:
             self.alpha_sp = self.alpha_law = alpha
         # the LOS point: on the reference, ahead along its motion by los_lookahead_s of it but
         # at least los_min_lead_m. Where the reference stops to roll back (a lens' top and
-        # bottom) the point then jumps from ahead of the vehicle to behind it in one tick --
-        # q turns by ~pi, a reversal of the line's direction, not a turn of the line, and is
-        # taken mod pi below -- instead of sweeping round the vehicle through the tracking
-        # error, which K would amplify into a heading (K - 1) pi off
+        # bottom; the end of a roll) the point jumps in one tick from ahead of the vehicle to
+        # behind it, and the line to it turns by what re-aims the vehicle's back at it: that
+        # turn is taken once (mod pi, K = 1), not K times. Without the floor the point would
+        # sweep round the vehicle through the tracking error, and K times that sweep of ~pi
+        # would leave the heading (K - 1) pi off (58 deg on a wall)
         v_in = _in_plane(ref.v_w, n)
         speed = math.sqrt(_dot(v_in, v_in))
+        reversed_ = False
         if speed > 1e-3:
-            self.travel_w = tuple(x / speed for x in v_in)
+            travel = tuple(x / speed for x in v_in)
+            reversed_ = self.travel_w is not None and _dot(travel, self.travel_w) < 0.0
+            self.travel_w = travel
         if self.travel_w is None:
             lead = tuple(c.los_lookahead_s * x for x in ref.v_w)
         else:
@@ -372,7 +377,8 @@ class TerrestrialController:
             w_ref = _dot(vxa, n) / vd2
         if q is not None and self.q_prev is not None:
             # eq. 17, plus (1 - K) w_ref so that a steady turn needs no heading error
-            self.alpha_law = _wrap(self.alpha_law + k * _wrap_line(q - self.q_prev)
+            self.alpha_law = _wrap(self.alpha_law
+                                   + (1.0 if reversed_ else k) * _wrap_line(q - self.q_prev)
                                    + c.turn_rate_ff * (1.0 - k) * w_ref * dt)
         # lead for PX4's yaw lag, then the rate limit -- on the output only, so that clipped
         # noise never accumulates in the law's state (it would random-walk)
@@ -404,7 +410,8 @@ class TerrestrialController:
         lateral = max(abs(lateral), abs(-m * g * y_sp[2] + f_arm[1]))
         x_r_b = qrotate_inv(q_wb, x_r)
         tau_x = _dot(arm_torque_b, x_r_b)  # carried by the wheels (eq. 12, 4th row)
-        f_req = max(c.min_normal_force_n, min_normal_n, abs(lateral) / (c.mu_static * c.lateral_friction_use),
+        f_req = max(c.min_normal_force_n, min_normal_n,
+                    abs(lateral) / (c.mu_static * c.lateral_friction_use),
                     abs(tau_x) / c.half_track_m)
         u18 = thrust_eq18(c, gamma, m, g)
         sol = solve_thrust_pitch(a0, n0, c.mu_roll * s, f_req, u18, self.u_max,

@@ -57,6 +57,11 @@ class TipConfig:
                                 "a stroke on a surface at most twice this wide is rolled "
                                 "straight, the arm drawing its width across the body (the arm "
                                 "reaches ~0.10 m across at the wheels' distance)")
+    drawing_normal_force_n: float = param(10.0, "N", 0.0, 50.0,
+                                          "drawing on a surface, the wheels press at least "
+                                          "this hard: their side friction (mu_s N, ~6 N) "
+                                          "holds the pen's drag and the arm's reaction "
+                                          "across them (at 2 N they slid sideways)")
     normal_weight: float = param(10.0, "", 1.0, 1000.0,
                                  "weight of the tip error along the surface normal against "
                                  "the in-plane error in the IK: a target out of reach keeps "

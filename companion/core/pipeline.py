@@ -168,7 +168,8 @@ class Pipeline:
         info = None
         if mode in modes.ON_SURFACE:
             q_sp, thrust_n, info = self.terrestrial.update(
-                dt, est.p_w, est.v_w, est.q_wb, ref, surf.surface, arm_force_w, n0_b, mass)
+                dt, est.p_w, est.v_w, est.q_wb, ref, surf.surface, arm_force_w, n0_b, mass,
+                self.cfg.tip.drawing_normal_force_n if sample.drawing else 0.0)
             force_w, torque_b = info.force_w, info.arm_torque_ff_b
             self._pressing_n = info.normal_force_n
             thrust_n = self._thrust_on_surface(thrust_n, est.q_wb, info)

@@ -13,6 +13,7 @@ from companion.config.params import VehicleModel
 from companion.control.terrestrial import (
     TerrestrialConfig,
     TerrestrialController,
+    _wrap_line,
     k_los,
     solve_thrust_pitch,
     thrust_eq18,
@@ -277,3 +278,30 @@ def test_eq17b_unit_from_the_closed_loop(deg):
     # the decision of the module docstring: gamma in rad keeps the circle, in degrees it is lost
     assert _circle_error(0.137, deg * DEG) < 0.002
     assert _circle_error(0.137 * 180 / math.pi, deg * DEG) > 0.02
+
+
+@pytest.mark.parametrize("side", [0.02, -0.03])
+def test_eq17_a_reversing_reference_re_aims_the_back_once(side):
+    """The reference rolls ahead along the heading line, stops and rolls back (a lens' bottom),
+    the vehicle 2-3 cm beside it. Through the reversal the LOS point jumps from ahead of the
+    vehicle to behind it: the heading turns by the angle that re-aims the vehicle's back at it
+    (once, not K times), so it leaves the line by the LOS angle of the lateral error and no
+    more -- the sweep through the error K times would leave it (K - 1) pi off."""
+    ctl = _quiet(max_heading_rate_radps=10.0)
+    s = Surface(90 * DEG, 0.3)
+    a0 = 0.1
+    x_r, y_r, _ = rolling_axes(s, a0)
+    q = attitude_on_surface(s, a0, 0.5)
+    lead = ctl.cfg.los_min_lead_m
+    alphas = []
+    for j in range(60):
+        v = 0.1 * math.cos(math.pi * j / 59)  # +0.1 m/s down to -0.1 m/s
+        ref = RefSample(tuple(side * y_r[i] for i in range(3)),
+                        tuple(v * x_r[i] for i in range(3)), Z, 0.0, 0)
+        _, _, info = ctl.update(0.01, Z, Z, q, ref, s)
+        alphas.append(info.alpha_sp_rad)
+    # ahead: the line to the point a lead ahead and `side` across; behind: the mirror one
+    los = math.atan2(side, max(ctl.cfg.los_lookahead_s * 0.1, lead))
+    turned = [_wrap_line(a - alphas[0]) for a in alphas]
+    assert max(abs(t) for t in turned) <= 2.0 * abs(los) + 1e-6
+    assert turned[-1] == pytest.approx(-2.0 * los, abs=0.02)
