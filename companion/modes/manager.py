@@ -123,7 +123,7 @@ class ModeManager:
         if m == READY and not estimator_healthy:
             return self._go(t_ns, WAIT, "estimator unhealthy before flight")
         if m == AERIAL and not estimator_healthy:
-            return self._go(t_ns, FAILSAFE, "estimator unhealthy (mocap lost or diverged)")
+            return self._go(t_ns, FAILSAFE, "estimator unhealthy (mocap or IMU lost, or diverged)")
         if m == AERIAL and not in_control:
             return self._go(t_ns, READY, "PX4 left offboard or the link dropped: holding")
         if (m == FAILSAFE and self._healthy_since is not None

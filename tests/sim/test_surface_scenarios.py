@@ -60,7 +60,8 @@ def test_mocap_occluded_while_attached_presses_in_place_then_leaves():
 def test_mhe_estimates_a_slope_it_is_not_told_and_the_circle_is_drawn_on_it():
     r, m = _run("circle-incline-60", 0)
     assert not m["failsafe_hold"]
-    assert m["inclination_err_deg"] < 2.0 and m["inclination_settle_s"] < 0.5  # drawing: pen friction
+    # drawing: the pen's friction in the force balance
+    assert m["inclination_err_deg"] < 2.0 and m["inclination_settle_s"] < 0.5
     assert m["inclination_adopted_err_deg"] < 1.0
     # a regression bound, not the goal (max < 1 cm): the lens leaves the arm little
     # margin across the body and the vehicle's sideways tracking eats it (see the README)
