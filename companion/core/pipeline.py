@@ -56,6 +56,9 @@ FAILSAFE_DESCENT_MPS = 0.3
 _ZERO = (0.0, 0.0, 0.0)
 
 
+_MISSION_PAUSED = (modes.READY, modes.FAILSAFE)
+
+
 class Pipeline:
     def __init__(self, cfg: CompanionConfig):
         self.cfg = cfg
@@ -106,6 +109,10 @@ class Pipeline:
         self.tick += 1
         dt = self.cfg.tick_period_ns * 1e-9 if self.last_t_ns is None else (
             (t_ns - self.last_t_ns) * 1e-9)
+        if self.mission_t0_ns is not None and self.modes.mode in _MISSION_PAUSED:
+            # not flying the mission (PX4 out of offboard, the link down; the estimator's
+            # failsafe): its clock stops, so it resumes where it was, not ahead
+            self.mission_t0_ns += t_ns - self.last_t_ns
         self.last_t_ns = t_ns
         consumed = tuple([(m.header.source, m.header.seq) for m in inputs])
         inputs = admit(t_ns, inputs, self.diags)  # non-finite or absurd: counted, logged
