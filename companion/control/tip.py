@@ -62,10 +62,6 @@ class TipConfig:
                                           "this hard: their side friction (mu_s N, ~6 N) "
                                           "holds the pen's drag and the arm's reaction "
                                           "across them (at 2 N they slid sideways)")
-    normal_weight: float = param(10.0, "", 1.0, 1000.0,
-                                 "weight of the tip error along the surface normal against "
-                                 "the in-plane error in the IK: a target out of reach keeps "
-                                 "the pen on the surface and leaves its error in the plane")
     max_heading_deg: float = param(30.0, "deg", 0.0, 90.0,
                                    "drawing on a surface: the vehicle's path keeps its heading "
                                    "within this of the uphill direction (on a wall, a sideways "
@@ -108,15 +104,12 @@ class TipTracker:
         q_pred = qmul(q_wb, qexp(omega_b[0] * L, omega_b[1] * L, omega_b[2] * L))
         target = tuple(tip_w[i] - c.press_m * n_w[i] - p_pred[i] for i in range(3))
         p_b = qrotate_inv(q_pred, target)
-        n_b = np.asarray(qrotate_inv(q_pred, n_w))
-        W = np.eye(3) + (c.normal_weight - 1.0) * np.outer(n_b, n_b)
         q0 = self.q if self.q is not None else np.asarray(q_now, dtype=float)
-        res = self.model.ik_tip_b(p_b, q0=q0, tol_m=2e-6, max_iter=12, restarts=0, weight_b=W)
+        res = self.model.ik_tip_b(p_b, q0=q0, tol_m=2e-6, max_iter=12, restarts=0)
         if not res.reached and res.error_m > 1e-3:
             # the warm start can sit in a joint limit of the redundant chain: try the seeds,
             # and keep the better unless it swings the arm far (a jump the servos would chase)
-            alt = self.model.ik_tip_b(p_b, q0=q0, tol_m=2e-6, max_iter=40, restarts=8,
-                                      weight_b=W)
+            alt = self.model.ik_tip_b(p_b, q0=q0, tol_m=2e-6, max_iter=40, restarts=8)
             swing = float(np.max(np.abs(np.asarray(alt.q) - np.asarray(q0))))
             if alt.error_m < 0.5 * res.error_m and swing < MAX_RESEED_SWING_RAD:
                 res = alt

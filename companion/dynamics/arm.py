@@ -290,15 +290,13 @@ class ArmModel:
 
     # ------------------------------------------------------------------------------ inverse kin.
     def ik_tip_b(self, p_b_target, q0=None, *, tol_m: float = 1e-6, max_iter: int = 60,
-                 restarts: int = 8, weight_b: np.ndarray | None = None) -> IkResult:
+                 restarts: int = 8) -> IkResult:
         """Joint angles putting the tip at `p_b_target` (body frame), within the joint limits.
 
         Damped least squares with adaptive damping, joints clipped to their limits and a joint
         held at a limit dropped from the step while the error pushes it outward. It starts from
         `q0` (default the mid-range pose), so a warm start gives the solution nearest the current
-        pose; if that stalls it tries fixed seeds and keeps the best. `weight_b` (3x3) weighs
-        the tip error's directions: it decides which error an unreachable target leaves (a pen
-        kept on its surface, the error in the plane); a reachable one is reached regardless."""
+        pose; if that stalls it tries fixed seeds and keeps the best."""
         target = np.asarray(p_b_target, dtype=float)
         p_0 = self.R_b0.T @ (target - self.p_b0)
         if np.linalg.norm(p_0 - self._p_0_j1) > self._reach_m + tol_m:
@@ -307,15 +305,13 @@ class ArmModel:
         best_q, best_err, iters = None, math.inf, 0
         starts = [self._start(q0), *self._ik_seeds[:restarts]]
         for start in starts:
-            q, err, n = self._dls(target, start, tol_m, max_iter, weight_b)
+            q, err, n = self._dls(target, start, tol_m, max_iter)
             iters += n
             if err < best_err:
                 best_q, best_err = q, err
             if best_err <= tol_m:
-                break
-        err = best_err if weight_b is None else self._tip_error(best_q, target)
-        status = IkStatus.REACHED if best_err <= tol_m else IkStatus.NOT_REACHED
-        return IkResult(status, best_q, err, iters)
+                return IkResult(IkStatus.REACHED, best_q, best_err, iters)
+        return IkResult(IkStatus.NOT_REACHED, best_q, best_err, iters)
 
     def ik_tip_w(self, p_w_target, p_wb, R_wb, q0=None, **kw) -> IkResult:
         """`ik_tip_b` for a world target and the vehicle at p_wb, R_wb."""
@@ -331,30 +327,23 @@ class ArmModel:
     def _tip_error(self, q: np.ndarray, target: np.ndarray) -> float:
         return float(np.linalg.norm(target - self.tip_pose_b(q)[1]))
 
-    @staticmethod
-    def _weighted(e: np.ndarray, W: np.ndarray | None) -> np.ndarray:
-        return e if W is None else W @ e
-
-    def _dls(self, target: np.ndarray, q: np.ndarray, tol: float, max_iter: int,
-             W: np.ndarray | None = None) -> tuple[np.ndarray, float, int]:
-        """Damped least squares on the (weighted, W e) tip error; returns its norm."""
+    def _dls(self, target: np.ndarray, q: np.ndarray, tol: float,
+             max_iter: int) -> tuple[np.ndarray, float, int]:
         q = np.clip(q, self.q_min, self.q_max)
-        e = self._weighted(target - self.tip_pose_b(q)[1], W)
+        e = target - self.tip_pose_b(q)[1]
         err = float(np.linalg.norm(e))
         lam2 = 1e-4  # damping^2, m^2: adapted Levenberg-Marquardt style
         n = 0
         while n < max_iter and err > tol:
             n += 1
             J = self.tip_jacobian_b(q)[0:3]
-            if W is not None:
-                J = W @ J
             # a joint at a limit whose gradient points out of range would only be clipped back
             grad = J.T @ e
             blocked = ((q <= self.q_min) & (grad < 0)) | ((q >= self.q_max) & (grad > 0))
             J[:, blocked] = 0.0
             dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(3), e)
             q_new = np.clip(q + dq, self.q_min, self.q_max)
-            e_new = self._weighted(target - self.tip_pose_b(q_new)[1], W)
+            e_new = target - self.tip_pose_b(q_new)[1]
             err_new = float(np.linalg.norm(e_new))
             if err_new < err:
                 q, e, err = q_new, e_new, err_new

@@ -408,21 +408,3 @@ def test_config_refuses_bad_values(change, fragment):
     with pytest.raises(ConfigError, match=fragment):
         load(ArmModelConfig, change)
     assert load(ArmModelConfig, {"gripper_servo_id": 5}).gripper_servo_id == 5
-
-
-def test_weighted_ik_leaves_an_unreachable_targets_error_in_the_weak_directions():
-    """A pen's target beyond the arm's reach across the body (a wall's normal along x_b):
-    weighted, the IK keeps the tip on the wall (its x error) and misses in the plane."""
-    arm = MODELS["nominal"]
-    target = np.array([0.15, -0.14, 0.08])  # ~4 cm further across than the arm reaches
-    n_b = np.array([1.0, 0.0, 0.0])
-    W = np.eye(3) + 99.0 * np.outer(n_b, n_b)
-    plain = arm.ik_tip_b(target, q0=np.zeros(4))
-    weighted = arm.ik_tip_b(target, q0=np.zeros(4), weight_b=W)
-    assert not plain.reached and not weighted.reached
-    miss = target - arm.tip_pose_b(weighted.q)[1]
-    assert abs(miss[0]) < 1e-3 < abs(target - arm.tip_pose_b(plain.q)[1])[0]
-    assert weighted.error_m == pytest.approx(float(np.linalg.norm(miss)))
-    # a reachable target is reached whatever the weights
-    reach = arm.ik_tip_b(arm.tip_pose_b([0.3, -0.4, 0.5, 0.2])[1], weight_b=W)
-    assert reach.reached
