@@ -65,6 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.dynamics.frames import qrotate, qrotate_inv
 from sim.profile import ContactProfile, Plane, SimProfile
 from sim.truth import Truth
 
@@ -521,3 +522,23 @@ class Contact:
                 info.normal_force_n, info.friction_force_n = fn, ft
                 info.sliding, info.penetration_m = ct * vt > mu * fn, depth
         return (fx, fy, fz), info
+
+    def tip_wrench(self, veh, tip_b: Vec3, tip_bd: Vec3, com_b: Vec3,
+                   ) -> tuple[Vec3, Vec3, TipInfo]:
+        """`tip_force` at the tool tip `tip_b` (body frame, moving at `tip_bd` in it) of the
+        vehicle `veh`: the force (world), its torque about the CoM `com_b` (body axes) and the
+        contact's info."""
+        w = veh.w
+        r_w = qrotate(veh.q, tip_b)
+        o, vo = veh.body_origin_w(), veh.body_origin_velocity_w()
+        rel_w = qrotate(veh.q, (w[1] * tip_b[2] - w[2] * tip_b[1] + tip_bd[0],
+                                w[2] * tip_b[0] - w[0] * tip_b[2] + tip_bd[1],
+                                w[0] * tip_b[1] - w[1] * tip_b[0] + tip_bd[2]))
+        f_w, info = self.tip_force((o[0] + r_w[0], o[1] + r_w[1], o[2] + r_w[2]),
+                                   (vo[0] + rel_w[0], vo[1] + rel_w[1], vo[2] + rel_w[2]))
+        if not info.in_contact:
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), info
+        f_b = qrotate_inv(veh.q, f_w)
+        r = (tip_b[0] - com_b[0], tip_b[1] - com_b[1], tip_b[2] - com_b[2])
+        return f_w, (r[1] * f_b[2] - r[2] * f_b[1], r[2] * f_b[0] - r[0] * f_b[2],
+                     r[0] * f_b[1] - r[1] * f_b[0]), info

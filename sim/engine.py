@@ -21,7 +21,7 @@ import numpy as np
 
 from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
-from companion.dynamics.frames import qrotate, qrotate_inv, rotmat
+from companion.dynamics.frames import qrotate, rotmat
 from companion.msgs import Header, Outputs, ServiceEvent
 from sim.arm import SimArm
 from sim.contact import Contact
@@ -263,25 +263,9 @@ class LockstepSim:
 
     def _pen(self, tip_b, tip_bd, com) -> tuple[tuple, tuple]:
         """The planes' force on the tool tip (world) and its torque about the CoM (body)."""
-        veh = self.vehicle
-        w = veh.w
-        r_w = qrotate(veh.q, tip_b)
-        o = veh.body_origin_w()
-        vo = veh.body_origin_velocity_w()
-        rel_b = (w[1] * tip_b[2] - w[2] * tip_b[1] + tip_bd[0],
-                 w[2] * tip_b[0] - w[0] * tip_b[2] + tip_bd[1],
-                 w[0] * tip_b[1] - w[1] * tip_b[0] + tip_bd[2])
-        rel_w = qrotate(veh.q, rel_b)
-        f_w, info = self.contact.tip_force((o[0] + r_w[0], o[1] + r_w[1], o[2] + r_w[2]),
-                                           (vo[0] + rel_w[0], vo[1] + rel_w[1],
-                                            vo[2] + rel_w[2]))
+        f_w, tau_b, info = self.contact.tip_wrench(self.vehicle, tip_b, tip_bd, com)
         self.pen_force_n = info.normal_force_n
-        if not info.in_contact:
-            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-        f_b = qrotate_inv(veh.q, f_w)
-        r = (tip_b[0] - com[0], tip_b[1] - com[1], tip_b[2] - com[2])
-        return f_w, (r[1] * f_b[2] - r[2] * f_b[1], r[2] * f_b[0] - r[0] * f_b[2],
-                     r[0] * f_b[1] - r[1] * f_b[0])
+        return f_w, tau_b
 
     def _record(self, tr: Trace, t_ns: int, out: Outputs) -> None:
         veh = self.vehicle

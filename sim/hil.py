@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.dynamics.frames import qrotate, qrotate_inv
+from companion.dynamics.frames import qrotate
 from servo_driver.servos import Joint
 from sim.arm import SimArm
 from sim.contact import Contact
@@ -158,23 +158,10 @@ class HilSim:
 
     def _pen(self) -> tuple[tuple, tuple]:
         """The planes' force on the pen's tip (world) and its torque about the CoM (body): the
-        lockstep engine's model (`LockstepSim._pen`), the arm carrying the tip rigidly."""
-        veh, tip_b, tip_bd = self.vehicle, self._tip_b, self._tip_bd
-        w, com = veh.w, self.truth.com_b
-        r_w = qrotate(veh.q, tip_b)
-        o, vo = veh.body_origin_w(), veh.body_origin_velocity_w()
-        rel_w = qrotate(veh.q, (w[1] * tip_b[2] - w[2] * tip_b[1] + tip_bd[0],
-                                w[2] * tip_b[0] - w[0] * tip_b[2] + tip_bd[1],
-                                w[0] * tip_b[1] - w[1] * tip_b[0] + tip_bd[2]))
-        f_w, info = self.contact.tip_force((o[0] + r_w[0], o[1] + r_w[1], o[2] + r_w[2]),
-                                           (vo[0] + rel_w[0], vo[1] + rel_w[1],
-                                            vo[2] + rel_w[2]))
-        if not info.in_contact:
-            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-        f_b = qrotate_inv(veh.q, f_w)
-        r = (tip_b[0] - com[0], tip_b[1] - com[1], tip_b[2] - com[2])
-        return f_w, (r[1] * f_b[2] - r[2] * f_b[1], r[2] * f_b[0] - r[0] * f_b[2],
-                     r[0] * f_b[1] - r[1] * f_b[0])
+        lockstep engine's model, the arm carrying the tip rigidly."""
+        f_w, tau_b, _ = self.contact.tip_wrench(self.vehicle, self._tip_b, self._tip_bd,
+                                                self.truth.com_b)
+        return f_w, tau_b
 
     def _inject(self, t: int) -> None:
         px4 = self.px4
