@@ -9,11 +9,13 @@ What is implemented, law by law, and where it departs from the paper's text:
   K_d,p multiplies dP_e/dt = V_d - V (exact, no differencing); K_d,v a low-passed difference of
   V_e. ^rA_x,d is the x_r row of R_w^r applied to A'_d (eq. 16c), x_r from the *measured* heading:
   the rotor force acts in the frame the vehicle is in now.
-- Eq. 17: dalpha/dt = K dq/dt, integrated as alpha_law += K wrap(q_k - q_k-1), with q the LOS
-  angle measured in the surface plane from the same axis as alpha (on the floor: from x_w, the
-  paper's definition). The LOS target is the reference point `los_lookahead_s` ahead on the
-  reference (p_d + T v_d): to the reference point itself the LOS is undefined when the tracking is
-  good. Within `los_min_dist_m` the law is held and the LOS re-latched (no jump). The law is
+- Eq. 17: dalpha/dt = K dq/dt, integrated as alpha_law += K wrap(q_k - q_k-1) (mod pi), with q
+  the LOS angle measured in the surface plane from the same axis as alpha (on the floor: from
+  x_w, the paper's definition). The LOS target is the reference point `los_lookahead_s` ahead on
+  the reference (p_d + T v_d), at least `los_min_lead_m`: to the reference point itself the LOS
+  is undefined when the tracking is good. Within `los_min_dist_m` the law is held and the LOS
+  re-latched (no jump). Where the reference reverses, its LOS point jumps behind the vehicle
+  and that one turn is taken with K = 1 (what we changed, and why: at the update). The law is
   invariant to q -> q + pi, so it steers the same rolling forward or backward; it starts at the
   measured heading. Two additions, both zero on a straight reference: (1 - K) w_ref with w_ref
   the reference's turn rate (pure eq. 17 with K != 1 cannot follow a steady turn: the heading
