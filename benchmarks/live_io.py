@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import resource
-import socket
 import subprocess
 import sys
 import tempfile
@@ -39,18 +38,9 @@ from companion.config.params import CompanionConfig  # noqa: E402
 from companion.config.schema import apply_override, load, read_yaml  # noqa: E402
 from companion.modes import manager as modes  # noqa: E402
 from companion.service.runtime import Service  # noqa: E402
+from sim.peers import free_udp_ports  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _ports(n):
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    out = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return out
 
 
 async def fly(cfg: CompanionConfig, log: Path, seconds: float) -> dict:
@@ -112,7 +102,7 @@ def main() -> None:
     ap.add_argument("--set", dest="overrides", action="append", default=[],
                     metavar="KEY=VALUE", help="a companion parameter, e.g. live.tick.trigger=timer")
     a = ap.parse_args()
-    px4, cmd, data = _ports(3)
+    px4, cmd, data = free_udp_ports(3)
     with tempfile.TemporaryDirectory() as d:
         link = f"{d}/servo"
         mission = f"mission=[{{kind: hover, target_w: [0, 0, 1], duration_s: {a.seconds + 30}}}]"

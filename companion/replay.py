@@ -454,26 +454,26 @@ class _Loop:
 
     def _differ(self, tick: int, t: int, topic: str, logged: bytes | None, mine: Any) -> None:
         rep = self.rep
-        old = None
-        if logged is not None:
-            try:
-                old = codec.decode(logged, _TYPE_OF[topic])
-            except (KeyError, ValueError, TypeError):  # written by other code: JSON diff only
-                old = orjson.loads(logged)
-        if self.exact and logged is not None and mine is not None:
-            rel = _rounding_only(orjson.loads(logged), mine)
+        logged_json = None if logged is None else orjson.loads(logged)  # what the file holds
+        if self.exact and logged_json is not None and mine is not None:
+            rel = _rounding_only(logged_json, mine)
             if rel is not None:
                 rep.float_drift += 1
                 rep.float_drift_max_rel = max(rep.float_drift_max_rel, rel)
                 return
         rep.mismatches += 1
+        old = None
+        if logged is not None and (rep.first is None or not self.exact):
+            try:
+                old = codec.decode(logged, _TYPE_OF[topic])
+            except (KeyError, ValueError, TypeError):  # written by other code: JSON diff only
+                old = logged_json
         if old is not None and mine is not None and not self.exact and \
                 not isinstance(old, dict):
             _moved(rep, topic, old, mine)
         if rep.first is None:
             # the diff is of what the file holds (a field the log lacks shows as <absent>)
-            rep.first = _first_difference(tick, t, topic, old, mine,
-                                          None if logged is None else orjson.loads(logged))
+            rep.first = _first_difference(tick, t, topic, old, mine, logged_json)
 
     # ------------------------------------------------------------------ trace
     def _trace(self, tr: Trace, t: int, inputs: list, out: Outputs, dec: int, step: int,

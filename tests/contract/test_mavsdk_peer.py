@@ -9,12 +9,12 @@ keeps running while they wait.
 from __future__ import annotations
 
 import math
-import socket
 import time
 
 import pytest
 
 from companion.dynamics.frames import qmul
+from sim.peers import free_udp_ports
 from sim.peers.px4_peer import q_enu_flu
 from sim.peers.realtime import run_px4_peer
 
@@ -27,14 +27,6 @@ except (OSError, ImportError) as e:  # the native libcmavsdk.so needs glibc >= 2
     pytest.skip(f"the mavsdk native library cannot load here: {e}", allow_module_level=True)
 
 YAW0_ENU = math.radians(30.0)  # start heading: 30 deg from east = 60 deg from north
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def wait(pred, timeout_s: float, what: str) -> None:
@@ -54,7 +46,7 @@ def q_ned_from_euler(roll: float, pitch: float, yaw: float):
 
 
 def test_mavsdk_connects_arms_and_starts_offboard_on_the_peer():
-    port = free_udp_port()
+    port = free_udp_ports(1)[0]
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
     sim = None
     try:

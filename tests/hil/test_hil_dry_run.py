@@ -21,25 +21,16 @@ import pytest
 
 from companion.app import run_sim
 from sim.hil_metrics import hil_track_error, skip_unless_real_time
+from sim.peers import free_udp_ports
 
 MISSION = ("mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 3.5}, "
            "{kind: goto, target_w: [0.6, 0.3, 1.1]}, "
            "{kind: hover, target_w: [0.6, 0.3, 1.1], duration_s: 1.5}]")
 
 
-def _free_udp_ports(n):
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
-
-
 @pytest.mark.timeout(180)
 def test_hil_dry_run_flies_like_lockstep(tmp_path):
-    px4, cmd, data = _free_udp_ports(3)
+    px4, cmd, data = free_udp_ports(3)
     link = str(tmp_path / "servo")
     truth = tmp_path / "truth.npz"
     log = tmp_path / "run.mcap"
@@ -132,7 +123,7 @@ def test_kill_9_in_flight_then_the_restarted_service_recovers_its_log_and_flies(
     recovers the torn log before it flies, says so in its log, and completes the mission."""
     from companion.logging.reader import is_complete, read_log
 
-    px4, cmd, data = _free_udp_ports(3)
+    px4, cmd, data = free_udp_ports(3)
     first, second = tmp_path / "flight-1.mcap", tmp_path / "flight-2.mcap"
     sim, link = _sim_serve(tmp_path, px4, cmd, data, "a")
     try:
@@ -186,7 +177,7 @@ def test_nan_imu_over_the_wire_is_refused_and_the_flight_goes_on(tmp_path):
     from companion.logging.reader import read_log
     from companion.msgs import AttitudeSetpoint
 
-    px4, cmd, data = _free_udp_ports(3)
+    px4, cmd, data = free_udp_ports(3)
     windows = ",".join(f"[{t},0.03]" for t in range(2, 120))
     log = tmp_path / "nan.mcap"
     sim, link = _sim_serve(tmp_path, px4, cmd, data, "nan",

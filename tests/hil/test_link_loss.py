@@ -9,7 +9,6 @@ peer really going silent on the wire (`sim serve --fault`), not a mock.
   completes and the vehicle ends where the mission wanted it.
 """
 
-import socket
 import subprocess
 import sys
 import time
@@ -19,23 +18,14 @@ import pytest
 
 from companion.logging.reader import read_log
 from sim.hil_metrics import skip_unless_real_time
+from sim.peers import free_udp_ports
 
 # a long hover: the faults start 4 s into the offboard flight and the mission outlives them
 MISSION = "mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 14}]"
 
 
-def _free_udp_ports(n):
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
-
-
 def _fly(tmp_path, fault: str):
-    px4, cmd, data = _free_udp_ports(3)
+    px4, cmd, data = free_udp_ports(3)
     link = str(tmp_path / "servo")
     truth = tmp_path / "truth.npz"
     log = tmp_path / "run.mcap"
@@ -107,7 +97,7 @@ def test_px4_link_silent_2s_reported_control_released_and_resumed(tmp_path):
     # PX4's status as logged: the link went down and came back
     link = [m.link_ok for _t, _s, m in read_log(log, topics={"/in/fcu_status"})]
     k = link.index(False)
-    assert True in link[k:]
+    assert any(link[k:])  # up again after it went down
     # resumed cleanly: the mission's end holds its point as a normal flight does
     assert _final_hover_error(log, truth) < 0.1
 
