@@ -456,3 +456,16 @@ def test_mocap_decimated_to_the_fusion_rate():
     assert ekf.counters.accepted == fused + 1  # + the initialising pose
     assert ekf.counters.decimated == 239 - fused
     assert 115 <= fused <= 121
+
+
+def test_the_innovation_inverse_is_numpys_bit_for_bit():
+    """The EKF inverts H P H^T + R with numpy's LAPACK kernel called directly (numpy's private
+    `_umath_linalg`, skipping the per-call errstate context): the same bits as np.linalg.inv,
+    so a numpy that changes that module shows here, not as a replay difference."""
+    from companion.estimation import ekf
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        a = rng.normal(size=(6, 6))
+        s = a @ a.T + np.diag(rng.uniform(1e-8, 1e-2, 6))
+        assert np.array_equal(ekf._inv(s), np.linalg.inv(s))
