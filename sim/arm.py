@@ -91,6 +91,7 @@ class SimArm:
         self.jitter_ns = prof.feedback_jitter_s * 1e9
         self._u = Uniforms(rng)
         self.seq = 0
+        self._enc = [[s.q, round(s.q / self.tick_rad)] for s in self.servos]
         # preallocated buffers for the wrench, written only when a servo moved
         self._q = np.array([s.q for s in self.servos])
         self._qd = np.array([s.qd for s in self.servos])
@@ -99,6 +100,7 @@ class SimArm:
         self.f_w: Vec3 = (0.0, 0.0, 0.0)
         self.torque_b: Vec3 = (0.0, 0.0, 0.0)
         self._rigid_key: tuple | None = None  # (q, payload) of the cached composite inertia
+        self._rigid_stale = True  # a servo has stepped since the key was last taken
         self._rigid: tuple = ()
 
     # ------------------------------------------------------------------------------ commands
@@ -160,6 +162,7 @@ class SimArm:
                 q[i] = s.q
                 qd[i] = s.qd
                 qdd[i] = s.qdd
+                self._rigid_stale = True
             if s.qd != 0.0 or s.qdd != 0.0:
                 still = False
         self.t_s += dt
@@ -206,7 +209,11 @@ class SimArm:
     def _rigid_inertia(self) -> tuple[float, Vec3, tuple[Vec3, Vec3, Vec3]]:
         """(mass, CoM, inertia about the CoM) of the arm as it stands, body axes; recomputed
         when a joint angle or the payload has changed since the last call."""
-        key = (tuple(s.q for s in self.servos), self.model.payload_kg)
+        payload = self.model.payload_kg
+        if not self._rigid_stale and payload == self._rigid_key[1]:
+            return self._rigid  # no servo has stepped since the key was taken: same angles
+        self._rigid_stale = False
+        key = (tuple(s.q for s in self.servos), payload)
         if key != self._rigid_key:
             m, c, inertia = self.model.com_and_inertia(np.array(key[0]))
             self._rigid = (m, tuple(c.tolist()), tuple(map(tuple, inertia.tolist())))
@@ -254,13 +261,20 @@ class SimArm:
         res = self.tick_rad
         n = self.noise_ticks
         span = 2 * n + 1
+        top = span - 1
         draws = self._u.take(N_JOINTS + 1)  # one per encoder, then the bus jitter
         qs = []
         qds = []
-        for s, x in zip(self.servos, draws, strict=False):
-            noise = min(int(x * span), span - 1) - n
-            qs.append((round(s.q / res) + noise) * res)
-            qds.append(round(s.qd / res) * res)
+        enc = self._enc  # per servo [q, round(q / res)]: a resting joint is not rounded again
+        for s, x, e in zip(self.servos, draws, enc, strict=False):
+            v = int(x * span)
+            noise = (top if top < v else v) - n  # min(v, span - 1) - n
+            q = s.q
+            if q != e[0]:
+                e[0], e[1] = q, round(q / res)
+            qs.append((e[1] + noise) * res)
+            qd = s.qd
+            qds.append(0.0 if qd == 0.0 else round(qd / res) * res)
         recv = t_ns + round(self.latency_ns + (2.0 * draws[N_JOINTS] - 1.0) * self.jitter_ns)
         self.seq += 1
         return ServoState(header=Header(stamp_ns=t_ns, recv_ns=recv, seq=self.seq,

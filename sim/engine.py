@@ -157,6 +157,7 @@ class LockstepSim:
         compute: list[int] = []
         clock = time.perf_counter_ns
         faults = self.faults if self.faults.any else None
+        objects = self.objects
         wall0 = time.perf_counter()
         # the collector paused for the run, as the replay does: the loop makes no garbage
         # cycles of note, and generation-0 passes over its growing trace cost a few per cent
@@ -198,9 +199,9 @@ class LockstepSim:
                             closed = abs(jg.gripper - self._grip_closed) < abs(
                                 jg.gripper - self._grip_open)
                             arm.set_gripper(closed, (t + bus_ns) * 1e-9)
-                    if self.objects:
+                    if objects:
                         tip = arm.tip_w(veh.body_origin_w(), rotmat(veh.q))
-                        for obj in self.objects:
+                        for obj in objects:
                             obj.update(t * 1e-9, tip, arm.gripper_closed, arm)
                     if out.setpoint is not None:
                         n_sp += 1
@@ -227,6 +228,8 @@ class LockstepSim:
                         prev, tip_b = tip_b, arm.tip_b()
                         tip_bd = tuple((a - b) / arm_dt for a, b in zip(tip_b, prev, strict=True))
                         self.tip_b = tip_b
+                    else:  # the arm's is the only external wrench: set when it changes
+                        veh.ext_force_w, veh.ext_torque_b = arm_f, arm_t
                 if has_planes:
                     cf, ct, _wheels = contact.step_forces(veh.p, veh.v, veh.q, veh.w)
                     pf_w, pt_b = self._pen(tip_b, tip_bd, com)
@@ -234,8 +237,6 @@ class LockstepSim:
                                        arm_f[2] + cf[2] + pf_w[2])
                     veh.ext_torque_b = (arm_t[0] + ct[0] + pt_b[0], arm_t[1] + ct[1] + pt_b[1],
                                         arm_t[2] + ct[2] + pt_b[2])
-                else:
-                    veh.ext_force_w, veh.ext_torque_b = arm_f, arm_t
                 veh.step(dt, fcu.u)
         finally:
             if gc_was:
@@ -270,28 +271,41 @@ class LockstepSim:
     def _record(self, tr: Trace, t_ns: int, out: Outputs) -> None:
         veh = self.vehicle
         est = out.estimate
+        dbg = out.debug
+        pipe = self.pipeline
         tr.t.append(t_ns * 1e-9)
-        tr.p_true.append(veh.body_origin_w())
+        o = veh.body_origin_w()
+        tr.p_true.append(o)
         tr.v_true.append(veh.body_origin_velocity_w())
         tr.q_true.append(veh.q)
         nan3 = (math.nan,) * 3
-        tr.p_est.append(est.p_w if est else nan3)
-        tr.v_est.append(est.v_w if est else nan3)
-        tr.q_est.append(est.q_wb if est else (math.nan,) * 4)
-        tr.p_ref.append(out.debug.p_ref_w if out.debug else nan3)
-        tr.mode.append(self.pipeline.modes.mode)
-        tr.thrust_scale.append(self.pipeline.thrust.scale)
+        if est is not None:
+            tr.p_est.append(est.p_w)
+            tr.v_est.append(est.v_w)
+            tr.q_est.append(est.q_wb)
+        else:
+            tr.p_est.append(nan3)
+            tr.v_est.append(nan3)
+            tr.q_est.append((math.nan,) * 4)
+        tr.p_ref.append(dbg.p_ref_w if dbg else nan3)
+        tr.mode.append(pipe.modes.mode)
+        tr.thrust_scale.append(pipe.thrust.scale)
         if self.sc.profile.planes:  # the tip is followed only where there is a surface
-            o, r = veh.body_origin_w(), qrotate(veh.q, self.tip_b)
+            r = qrotate(veh.q, self.tip_b)
             tr.tip_true.append((o[0] + r[0], o[1] + r[1], o[2] + r[2]))
         else:
             tr.tip_true.append(nan3)
-        tr.tip_ref.append(out.debug.tip_ref_w if out.debug else nan3)
-        tr.task.append(self.pipeline.task_index)
+        if dbg:
+            tr.tip_ref.append(dbg.tip_ref_w)
+            tr.incl_est.append(dbg.inclination_est_rad)
+            tr.incl_conf.append(dbg.inclination_conf)
+        else:
+            tr.tip_ref.append(nan3)
+            tr.incl_est.append(math.nan)
+            tr.incl_conf.append(math.nan)
+        tr.task.append(pipe.task_index)
         tr.pen_force_n.append(self.pen_force_n)
-        tr.incl_est.append(out.debug.inclination_est_rad if out.debug else math.nan)
-        tr.incl_conf.append(out.debug.inclination_conf if out.debug else math.nan)
-        tr.arm_speed.append(max(abs(x) for x in self.arm.qd))
+        tr.arm_speed.append(max([abs(s.qd) for s in self.arm.servos]))
 
 
 def _log_outputs(log: Callable[[object, int], None], out: Outputs, t_ns: int) -> None:

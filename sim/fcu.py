@@ -125,8 +125,9 @@ class Fcu:
         mz = aw * dz - ax * dy + ay * dx - az * dw
         if mw < 0.0:
             mw, mz = -mw, -mz
-        w = min(1.0, mw)
-        zq = max(-1.0, min(1.0, mz))
+        w = mw if mw < 1.0 else 1.0  # min(1.0, mw) and max(-1.0, min(1.0, mz)), uncalled
+        zq = mz if mz < 1.0 else 1.0
+        zq = zq if zq > -1.0 else -1.0
         yw = self.p.yaw_weight
         c, s = math.cos(yw * math.acos(w)), math.sin(yw * math.asin(zq))
         # qd = qd_red * (c, 0, 0, s)
@@ -159,21 +160,28 @@ class Fcu:
         a = self.dlpf_alpha
         lpf, prev, dterm, integ = self.gyro_lpf, self.rate_prev, self.dterm, self.integ
         kp, ki, kd, sat = self.rate_p, self.rate_i, self.rate_d, self.saturated
-        for i in range(3):
+        f = lpf[0]  # the three axes' filters share their coefficients (same rate and cutoff)
+        b0, b1, b2, a1, a2 = f.b0, f.b1, f.b2, f.a1, f.a2
+        for i in (0, 1, 2):
             f = lpf[i]  # Biquad.apply, inlined
             d1, d2 = f.d1, f.d2
-            d0 = gyro[i] - f.a1 * d1 - f.a2 * d2
-            rate = f.b0 * d0 + f.b1 * d1 + f.b2 * d2
+            d0 = gyro[i] - a1 * d1 - a2 * d2
+            rate = b0 * d0 + b1 * d1 + b2 * d2
             f.d2, f.d1 = d1, d0
             accel = (rate - prev[i]) / dt
             prev[i] = rate
-            dterm[i] += a * (accel - dterm[i])
+            dt_i = dterm[i]
+            dt_i += a * (accel - dt_i)
+            dterm[i] = dt_i
             err = rate_sp[i] - rate
-            torque[i] = kp[i] * err + integ[i] - kd[i] * dterm[i]
+            it = integ[i]
+            torque[i] = kp[i] * err + it - kd[i] * dt_i
             if not sat[i]:
                 r = err / _I_ERR_SCALE
-                r = max(0.0, 1.0 - r * r)
-                it = integ[i] + r * ki[i] * err * dt
+                r = 1.0 - r * r
+                if not r > 0.0:  # max(0.0, r), as max evaluates it
+                    r = 0.0
+                it = it + r * ki[i] * err * dt
                 integ[i] = -lim if it < -lim else (lim if it > lim else it)
         return self._mix(torque, thrust)
 
@@ -184,8 +192,22 @@ class Fcu:
         y = -1.0 if y < -1.0 else (1.0 if y > 1.0 else y)
         # roll/pitch part of each motor (rows of _MIX, unrolled: this runs at 400 Hz)
         a, b = 0.5 * (r + p), 0.5 * (r - p)
-        rp = (-a, a, b, -b)
-        hi, lo = max(rp), min(rp)
+        na, nb = -a, -b
+        rp = (na, a, b, nb)
+        # max(rp), min(rp) as the builtins take them (the first of equals), without the calls
+        hi = lo = na
+        if a > hi:
+            hi = a
+        if a < lo:
+            lo = a
+        if b > hi:
+            hi = b
+        if b < lo:
+            lo = b
+        if nb > hi:
+            hi = nb
+        if nb < lo:
+            lo = nb
         spread = hi - lo
         sat_rp = spread > 1.0
         if sat_rp:  # not even roll/pitch fit: scale them down
@@ -199,7 +221,11 @@ class Fcu:
             thrust = -lo
         u0, u1, u2, u3 = thrust + rp[0], thrust + rp[1], thrust + rp[2], thrust + rp[3]
         # yaw only with the headroom that is left
-        room = 2.0 * min(u0, u1, u2, u3, 1.0 - u0, 1.0 - u1, 1.0 - u2, 1.0 - u3)
+        m = u0  # min(u0, u1, u2, u3, 1 - u0, ..., 1 - u3), the builtin's way
+        for x in (u1, u2, u3, 1.0 - u0, 1.0 - u1, 1.0 - u2, 1.0 - u3):
+            if x < m:
+                m = x
+        room = 2.0 * m
         sat_y = abs(y) > room
         if sat_y:
             y = room if y > 0.0 else -room

@@ -136,7 +136,10 @@ class Mocap:
         self.seq = 0
 
     def occluded(self, t_ns: int) -> bool:
-        return any(a <= t_ns < b for a, b in self.occlusions)
+        for a, b in self.occlusions:  # noqa: SIM110 -- a loop: no generator per frame
+            if a <= t_ns < b:
+                return True
+        return False
 
     def sample(self, t_ns: int, veh: Vehicle) -> MocapPose | None:
         """A frame sampled at t_ns, or None if it was lost on the way."""

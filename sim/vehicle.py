@@ -132,7 +132,8 @@ class Vehicle:
         Written out on local floats: this runs at 1 kHz and CPython charges for every call,
         attribute and tuple, so helpers are inlined (same operations, same order)."""
         self.t_flight += dt
-        sag = 1.0 - self.sag_frac * min(1.0, self.t_flight / self.sag_time)
+        x = self.t_flight / self.sag_time
+        sag = 1.0 - self.sag_frac * (x if x < 1.0 else 1.0)  # min(1.0, x)
         if dt != self._dt:  # the physics step is fixed: the exponentials once
             self._dt = dt
             self._k_motor = 1.0 - math.exp(-dt / self.tau_m)

@@ -43,25 +43,30 @@ class AerialController:
         chassis plus the arm when the arm is treated as a rigid mass.
         """
         c = self.cfg
-        a_cmd = [0.0, 0.0, 0.0]
-        ev_now = [0.0, 0.0, 0.0]
         vlim = c.max_vel_mps
         ilim = c.vel_int_limit_mps2
-        # the config's fields and the reference's vectors read once, not per axis (250 Hz)
+        # the config's fields and the reference's vectors read once, and the three axes written
+        # out (250 Hz); each clamp as max(-lim, min(lim, x)) evaluates, NaN included
         kpp, kip, kpv, kiv, kdv = c.kp_pos, c.ki_pos, c.kp_vel, c.ki_vel, c.kd_vel
         rp, rv, ra = ref.p_w, ref.v_w, ref.a_w
         int_p, int_v, prev = self.int_p, self.int_v, self.prev_ev
-        for i in range(3):
+        a_cmd = [0.0, 0.0, 0.0]
+        ev_now = [0.0, 0.0, 0.0]
+        for i in (0, 1, 2):
             ep = rp[i] - p_w[i]
-            int_p[i] += ep * dt
-            v_cmd = rv[i] + kpp[i] * ep + kip[i] * int_p[i]
-            v_cmd = max(-vlim, min(vlim, v_cmd))
+            ip = int_p[i] + ep * dt
+            int_p[i] = ip
+            v_cmd = rv[i] + kpp[i] * ep + kip[i] * ip
+            v_cmd = v_cmd if v_cmd < vlim else vlim
+            v_cmd = v_cmd if v_cmd > -vlim else -vlim
             ev = v_cmd - v_w[i]
             ev_now[i] = ev
             iv = int_v[i] + kiv[i] * ev * dt  # integrate the acceleration it adds
-            int_v[i] = max(-ilim, min(ilim, iv))
+            iv = iv if iv < ilim else ilim
+            iv = iv if iv > -ilim else -ilim
+            int_v[i] = iv
             d = 0.0 if prev is None else (ev - prev[i]) / dt
-            a_cmd[i] = ra[i] + kpv[i] * ev + int_v[i] + kdv[i] * d
+            a_cmd[i] = ra[i] + kpv[i] * ev + iv + kdv[i] * d
         self.prev_ev = ev_now
         self.a_cmd_w = (a_cmd[0], a_cmd[1], a_cmd[2])
         ah = math.hypot(a_cmd[0], a_cmd[1])
@@ -105,6 +110,8 @@ class AerialController:
         lp = self.lead_lp[stage]
         k = dt / (tau_lp + dt)
         gain = 1.0 / ratio - 1.0
-        for i in range(2):
-            lp[i] += k * (f[i] - lp[i])
-            f[i] += gain * (f[i] - lp[i])
+        f0, f1 = f[0], f[1]
+        l0 = lp[0] + k * (f0 - lp[0])
+        l1 = lp[1] + k * (f1 - lp[1])
+        lp[0], lp[1] = l0, l1
+        f[0], f[1] = f0 + gain * (f0 - l0), f1 + gain * (f1 - l1)

@@ -62,11 +62,15 @@ class _Move:
                       for di, v, a in zip(d, vmax, amax, strict=True)), default=0.0)
         self.d = d
         self.tr = self.T / 4
+        self._end: JointRef | None = None
 
     def at(self, t: float) -> JointRef:
         T, tr = self.T, self.tr
-        if T <= 0.0 or t - self.t0 >= T:
-            return JointRef(tuple(self.q1), (0.0,) * len(self.q1), (0.0,) * len(self.q1))
+        if T <= 0.0 or t - self.t0 >= T:  # at rest on the goal: one (immutable) sample
+            if self._end is None:
+                n = len(self.q1)
+                self._end = JointRef(tuple(self.q1), (0.0,) * n, (0.0,) * n)
+            return self._end
         tau = max(0.0, t - self.t0)
         vpk = 1.0 / (T - tr)  # peak of ds/dt for ramps of length tr
         apk = vpk / tr
@@ -93,6 +97,7 @@ class ArmController:
         self.gripper = cfg.gripper_open
         self.last_ik = None
         self._stream: deque[tuple[float, JointRef]] = deque(maxlen=32)  # (t, ref), newest last
+        self._rest: JointRef | None = None
 
     def clip(self, q) -> tuple[float, ...]:
         return tuple(min(max(x, lo), hi) for x, lo, hi in zip(q, self.q_min, self.q_max,
@@ -141,8 +146,10 @@ class ArmController:
                     return r
             return self._stream[0][1]
         if self.move is None:
-            q = self.cfg.start_q_rad
-            return JointRef(tuple(q), (0.0,) * len(q), (0.0,) * len(q))
+            if self._rest is None:  # at rest at the start pose: one (immutable) sample
+                q = self.cfg.start_q_rad
+                self._rest = JointRef(tuple(q), (0.0,) * len(q), (0.0,) * len(q))
+            return self._rest
         return self.move.at(t)
 
     def moving(self, t: float) -> bool:

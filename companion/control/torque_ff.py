@@ -57,11 +57,13 @@ class TorqueFeedForward:
 
     def update(self, dt: float, torque_b: Vec3) -> Vec3:
         """Attitude offset (rotation vector, body axes) for the disturbance torque `torque_b`."""
-        out = [0.0, 0.0, 0.0]
-        for i in range(2):
-            need = -torque_b[i] / self.gain_nm  # normalised torque the rotors must add
-            hp = need - self.integ[i]
-            self.integ[i] += hp * dt / self.T[i]  # dI/dt = I_r K_att d = (need - I) / T
-            d = hp / self.kp[i]
-            out[i] = max(-self.max_offset, min(self.max_offset, d))
+        out = [0.0, 0.0]
+        gain, integ, T, kp, lim = self.gain_nm, self.integ, self.T, self.kp, self.max_offset
+        for i in (0, 1):
+            need = -torque_b[i] / gain  # normalised torque the rotors must add
+            hp = need - integ[i]
+            integ[i] += hp * dt / T[i]  # dI/dt = I_r K_att d = (need - I) / T
+            d = hp / kp[i]
+            d = d if d < lim else lim  # max(-lim, min(lim, d)), NaN included
+            out[i] = d if d > -lim else -lim
         return (out[0], out[1], 0.0)

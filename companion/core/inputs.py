@@ -60,27 +60,49 @@ def _quat(name: str, q) -> str | None:
     return None
 
 
-_G, _A, _P = GYRO_MAX_RADPS, ACCEL_MAX_MPS2, POSITION_MAX_M
+_G, _A, _P, _J, _JD = (GYRO_MAX_RADPS, ACCEL_MAX_MPS2, POSITION_MAX_M, JOINT_MAX_RAD,
+                       JOINT_RATE_MAX_RADPS)
 # squared norms surely within QUAT_NORM_TOL of 1 (a hair inside, so rounding cannot disagree)
 _N2_LO, _N2_HI = (1.0 - QUAT_NORM_TOL) ** 2 + 1e-9, (1.0 + QUAT_NORM_TOL) ** 2 - 1e-9
 
 
 def plausible(msg: InputMsg) -> bool:
-    """The common case fast (every tick sees a few IMU samples and poses): True if `msg` is
-    surely fine; False means ask `problem` (a NaN fails every comparison, so lands there)."""
+    """The common case fast (every tick sees a few IMU samples, poses, attitudes and servo
+    readings): True if `msg` is surely fine; False means ask `problem` (a NaN fails every
+    comparison, so lands there)."""
     t = type(msg)
+    if msg.header.stamp_ns < 0 or msg.header.recv_ns < 0:
+        return False
     if t is ImuSample:
         gx, gy, gz = msg.gyro_b
         ax, ay, az = msg.accel_b
         return (-_G <= gx <= _G and -_G <= gy <= _G and -_G <= gz <= _G and -_A <= ax <= _A
-                and -_A <= ay <= _A and -_A <= az <= _A and msg.header.stamp_ns >= 0
-                and msg.header.recv_ns >= 0)
+                and -_A <= ay <= _A and -_A <= az <= _A)
     if t is MocapPose and msg.valid:
         x, y, z = msg.p_w
         w, qx, qy, qz = msg.q_wb
         n2 = w * w + qx * qx + qy * qy + qz * qz
-        return (-_P <= x <= _P and -_P <= y <= _P and -_P <= z <= _P
-                and _N2_LO < n2 < _N2_HI and msg.header.stamp_ns >= 0 and msg.header.recv_ns >= 0)
+        return -_P <= x <= _P and -_P <= y <= _P and -_P <= z <= _P and _N2_LO < n2 < _N2_HI
+    if t is AttitudeSample:
+        q, om = msg.q_wb, msg.omega_b
+        if len(q) != 4 or len(om) != 3:
+            return False
+        w, qx, qy, qz = q
+        gx, gy, gz = om
+        n2 = w * w + qx * qx + qy * qy + qz * qz
+        return _N2_LO < n2 < _N2_HI and -_G <= gx <= _G and -_G <= gy <= _G and -_G <= gz <= _G
+    if t is ServoState:
+        q, qd = msg.q, msg.qd
+        n = len(q)
+        if len(qd) != n or len(msg.fresh) != n:
+            return False
+        for x in q:
+            if not -_J <= x <= _J:
+                return False
+        for x in qd:  # noqa: SIM110 -- loops, not all(): no generator per reading
+            if not -_JD <= x <= _JD:
+                return False
+        return True
     return False
 
 

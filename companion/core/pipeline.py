@@ -103,6 +103,7 @@ class Pipeline:
         self._imu_stale = False
         self._last_sp: AttitudeSetpoint | None = None  # the last setpoint that passed the guard
         self._last_jg: JointGoals | None = None
+        self._commands = False  # this tick's inputs hold a mode request or mission command
 
     # ------------------------------------------------------------------------------ the tick
     def step(self, t_ns: int, inputs: Sequence[InputMsg]) -> Outputs:
@@ -117,8 +118,10 @@ class Pipeline:
         consumed = tuple([(m.header.source, m.header.seq) for m in inputs])
         inputs = admit(t_ns, inputs, self.diags)  # non-finite or absurd: counted, logged
         imu = [m for m in inputs if isinstance(m, ImuSample)]
+        self._commands = False  # set by _apply on a mode request or a mission command
         for msg in inputs:
             self._apply(msg)
+        commands = self._commands
 
         hdr = Header(stamp_ns=t_ns, recv_ns=t_ns, seq=self.tick, source="core")
         record = TickRecord(header=hdr, tick=self.tick, consumed=consumed)
@@ -126,9 +129,9 @@ class Pipeline:
         healthy = est is not None and est.healthy
         self._watch_imu(t_ns)
         t_m = 0.0 if self.mission_t0_ns is None else (t_ns - self.mission_t0_ns) * 1e-9
-        events: list[ModeEvent] = [e for e in (self.modes.request(t_ns, m.request, m.reason)
-                                               for m in inputs if isinstance(m, ModeRequest))
-                                   if e is not None]
+        events: list[ModeEvent] = [] if not commands else [
+            e for e in (self.modes.request(t_ns, m.request, m.reason)
+                        for m in inputs if isinstance(m, ModeRequest)) if e is not None]
         self._run_mhe(est)
         surf = self._surface
         touch = None
@@ -143,7 +146,7 @@ class Pipeline:
         self._note(events, self.modes.update(
             t_ns, healthy, self.last_fcu, in_contact=touch is not None and touch.in_contact,
             thrust_exhausted=self._exhausted(t_ns), settle_s=self.cfg.contact.settle_s))
-        for m in inputs:
+        for m in inputs if commands else ():
             if isinstance(m, MissionCommand):
                 self._take_mission(t_ns, t_m, est, healthy, m, events)
         if est is None or self.modes.mode in (modes.WAIT, modes.LANDING):
@@ -457,10 +460,8 @@ class Pipeline:
             q, qd = jref.q, jref.qd
         a = self.aerial.a_cmd_w
         a_app_b = qrotate_inv(est.q_wb, (a[0], a[1], a[2] + self.cfg.vehicle.gravity_mps2))
-        f0_b, n0_b = self.arm_model.base_wrench_b(q, qd, jref.qdd, est.omega_b, (0.0, 0.0, 0.0),
-                                                  a_app_b, at_body_origin=True)
-        fx, fy, fz = f0_b.tolist()
-        nx, ny, nz = n0_b.tolist()
+        fx, fy, fz, nx, ny, nz = self.arm_model.wrench_b_origin(q, qd, jref.qdd, est.omega_b,
+                                                                _ZERO, a_app_b)
         return qrotate(est.q_wb, (fx, fy, fz)), (nx, ny, nz)
 
     def _start_task(self, task: Task, t_m: float) -> None:
@@ -518,7 +519,7 @@ class Pipeline:
         elif isinstance(msg, FcuStatus):
             self.last_fcu = msg
         elif isinstance(msg, ModeRequest | MissionCommand):
-            pass  # handled with the mode manager, after the estimator
+            self._commands = True  # handled with the mode manager, after the estimator
         else:
             self.ignored += 1
 

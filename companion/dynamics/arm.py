@@ -118,9 +118,12 @@ class ArmModel:
         # The base's linear velocity is left at 0: the wrench does not depend on it.
         self.model.gravity = pin.Motion.Zero()
         self._rdata = self.model.createData()
-        self._q = pin.neutral(self.model)
-        self._v = np.zeros(self.model.nv)
-        self._a = np.zeros(self.model.nv)
+        # q, v and a as views of one buffer, so a tick's inputs go in with one assignment
+        nq, nv = self.model.nq, self.model.nv
+        self._qva = np.zeros(nq + 2 * nv)
+        self._qva[0:nq] = pin.neutral(self.model)
+        self._q, self._v, self._a = (self._qva[0:nq], self._qva[nq:nq + nv],
+                                     self._qva[nq + nv:])
         self._tmp3 = np.zeros(3)
         self._g_w = np.array([0.0, 0.0, -gravity_mps2])
         self._fext = pin.StdVec_Force()
@@ -237,6 +240,19 @@ class ArmModel:
             tau_out[:] = tau[_ARM_V0:]
         out = np.dot(self._Y_b if at_body_origin else self._Y_s0, tau[0:6])
         return out[0:3], out[3:6]
+
+    def wrench_b_origin(self, q, qd, qdd, omega_b, domega_b, a_app_b) -> tuple[float, ...]:
+        """`base_wrench_b(..., at_body_origin=True)` without a tip wrench, as six floats
+        (fx, fy, fz, nx, ny, nz), for the tick: the inputs in one buffer assignment (the base's
+        linear velocity 0), the root's wrench negated rather than multiplied by -I. The same
+        numbers, but for a component that is exactly zero, whose sign the product may flip:
+        such a result takes the product."""
+        self._qva[_ARM_Q0:] = (*q, 0.0, 0.0, 0.0, *omega_b, *qd, *a_app_b, *domega_b, *qdd)
+        t = pin.rnea(self.model, self._rdata, self._q, self._v, self._a)[0:6]
+        fx, fy, fz, nx, ny, nz = w = t.tolist()
+        if 0.0 in w:
+            return tuple(np.dot(self._Y_b, t).tolist())
+        return (-fx, -fy, -fz, -nx, -ny, -nz)
 
     def com_and_inertia(self, q) -> tuple[float, np.ndarray, np.ndarray]:
         """(mass [kg], CoM in body [m], inertia about that CoM in body axes [kg m^2]) of the arm

@@ -121,6 +121,7 @@ class ErrorStateKF(ExtendedKalmanFilter):
         self.nom[6] = 1.0
         self.g = float(gravity_mps2)
         self._Fv = self.F.reshape(-1)  # a view: F is written in place, never replaced
+        self._FT = self.F.T  # also a view
         self._qa = cfg.accel_noise ** 2
         self._qg = cfg.gyro_noise ** 2
         self._qbg = cfg.gyro_bias_rw ** 2
@@ -205,10 +206,10 @@ class ErrorStateKF(ExtendedKalmanFilter):
     def predict(self, u=0) -> None:
         """filterpy's `predict` (P = F P Fᵀ + Q after `predict_x`) with the symmetrisation
         folded in, and without its two defensive copies of x and P per call: P is never
-        mutated in place here, so the prior is the new P itself."""
+        mutated in place here, so the prior is the new P itself. `ndarray.dot` rather than `@`:
+        the same BLAS product, bit for bit, for half the call overhead on a 15x15."""
         self.predict_x(u)
-        F = self.F
-        P = F @ self.P @ F.T  # the same products as filterpy's dot(F, P).dot(F.T)
+        P = self.F.dot(self.P).dot(self._FT)  # filterpy's dot(F, P).dot(F.T)
         P += self.Q
         P = P + P.T  # (P + Pᵀ) / 2, halved in place: one temporary fewer
         P *= 0.5
@@ -241,15 +242,18 @@ class ErrorStateKF(ExtendedKalmanFilter):
         error state at zero, as the multiplicative EKF keeps it between updates: the same
         algebra and Joseph form, with the products by H and R written as column selections
         and scalings (exact: H and R only hold ones, zeros and a diagonal), and no bookkeeping
-        copies. Returns the error-state correction K y as a list; x stays zero."""
+        copies. Returns the error-state correction K y as a list; x stays zero. Products by
+        `ndarray.dot`, as in `predict`."""
         P = self.P
         PHT = P.take(_MEAS_COLS, 1)  # P Hᵀ
-        self.S = S = PHT.take(_MEAS_COLS, 0) + self.R  # H P Hᵀ + R
+        S = PHT.take(_MEAS_COLS, 0)
+        S += self.R  # H P Hᵀ + R
+        self.S = S
         self.SI = SI = _inv(S)
-        self.K = K = PHT @ SI
-        I_KH = self._I - K @ self.H
-        P = I_KH @ P @ I_KH.T
-        P += (K * self._R_diag) @ K.T  # K R Kᵀ
+        self.K = K = PHT.dot(SI)
+        I_KH = self._I - K.dot(self.H)
+        P = I_KH.dot(P).dot(I_KH.T)
+        P += (K * self._R_diag).dot(K.T)  # K R Kᵀ
         P = P + P.T  # symmetrised, as after every step
         P *= 0.5
         self.P = P

@@ -9,11 +9,12 @@ import random
 import pytest
 
 from companion.core.inputs import plausible, problem
-from companion.msgs import FcuStatus, Header, ImuSample, MocapPose, ServoState
+from companion.msgs import AttitudeSample, FcuStatus, Header, ImuSample, MocapPose, ServoState
 
 VALUES = [0.0, 1.0, -1.0, 35.0, 35.1, 156.9, 157.0, 99.9, 100.1, math.nan, math.inf,
           -math.inf, 1e4, -0.0]
 QUAT = [1.0, 0.0, 0.5, 0.99, 0.995, 1.005, 1.01, math.nan]
+JOINTS = [0.0, 1.0, -3.0, 6.28, -6.3, 49.9, 50.1, math.nan, math.inf, -0.0]
 
 
 def h(rng=None, i=0):
@@ -24,18 +25,27 @@ def h(rng=None, i=0):
 
 def test_fast_path_is_a_subset_of_the_full_check():
     rng = random.Random(1)
-    passed = 0
+    passed = dict.fromkeys((ImuSample, MocapPose, AttitudeSample, ServoState), 0)
     for i in range(20000):
         hdr = h(rng, i)
         imu = ImuSample(header=hdr, gyro_b=tuple(rng.choice(VALUES) for _ in range(3)),
                         accel_b=tuple(rng.choice(VALUES) for _ in range(3)))
         pose = MocapPose(header=hdr, body_id=1, p_w=tuple(rng.choice(VALUES) for _ in range(3)),
                          q_wb=tuple(rng.choice(QUAT) for _ in range(4)), valid=rng.random() < 0.9)
-        for m in (imu, pose):
+        q = (rng.choice([(1.0, 0.0, 0.0, 0.0), (0.5, 0.5, -0.5, 0.5), (0.5, 0.5, 0.5)])
+             if rng.random() < 0.5 else tuple(rng.choice(QUAT) for _ in range(4)))
+        att = AttitudeSample(header=hdr, q_wb=q, omega_b=tuple(
+            rng.choice(VALUES) for _ in range(rng.choice([3, 3, 2]))))
+        n = rng.choice([4, 4, 4, 3])
+        servo = ServoState(header=hdr, q=tuple(rng.choice(JOINTS) for _ in range(n)),
+                           qd=tuple(rng.choice(JOINTS) for _ in range(rng.choice([n, n, 2]))),
+                           fresh=(True,) * rng.choice([n, n, 1]))
+        for m in (imu, pose, att, servo):
             if plausible(m):
-                passed += 1
+                passed[type(m)] += 1
                 assert problem(m) is None, m
-    assert passed > 50  # the fast path does take the common case
+    # the fast path does take the common case (random poses are seldom rotations)
+    assert min(passed[t] for t in (ImuSample, AttitudeSample, ServoState)) > 50
 
 
 HDR = Header(stamp_ns=1, recv_ns=2, seq=1, source="x")
