@@ -1,7 +1,7 @@
 """`sim` command line: the simulator's peers for the HIL dry run.
 
     sim serve [--scenario NAME] [--seed N] [--px4-url URL] [--servo-link PATH] [--duration S]
-              [--truth FILE.npz] [--fault KIND:START:DURATION]
+              [--truth FILE.npz] [--fault KIND:START:DURATION[:ID]]
 
 Runs the scenario's plant in real time behind a PX4-like MAVLink endpoint, a NatNet server and
 the servo bus on a pseudo-terminal; `companion run --config configs/hil.yaml --scenario NAME`
@@ -34,9 +34,10 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--duration", type=float, default=None, help="s; default: until a signal")
     s.add_argument("--truth", help="write the truth trace here (npz) at exit, for the metrics")
     s.add_argument("--fault", dest="faults", action="append", default=[],
-                   metavar="KIND:START:DURATION",
-                   help="px4-silent or mocap-dark, START s after PX4 first enters offboard, "
-                   "for DURATION s (repeatable)")
+                   metavar="KIND:START:DURATION[:ID]",
+                   help="px4-silent, mocap-dark, imu-stall or servo-dead (servo bus id ID, "
+                   "default joint 2's), START s after PX4 first enters offboard, for "
+                   "DURATION s (repeatable)")
     a = ap.parse_args(argv)
     from sim.hil import serve
     from sim.scenario import load_scenario
@@ -58,15 +59,17 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _fault(spec: str) -> tuple[str, float, float]:
+def _fault(spec: str) -> tuple:
     from sim.hil import FAULT_KINDS
 
-    kind, _, rest = spec.partition(":")
-    start, _, dur = rest.partition(":")
+    kind, *rest = spec.split(":")
     try:
-        out = (kind, float(start), float(dur))
+        if len(rest) not in (2, 3) or (len(rest) == 3 and kind != "servo-dead"):
+            raise ValueError
+        out = (kind, float(rest[0]), float(rest[1]), *(int(r) for r in rest[2:]))
     except ValueError:
-        raise ValueError(f"--fault {spec!r}: KIND:START:DURATION, e.g. px4-silent:3:2") from None
+        raise ValueError(f"--fault {spec!r}: KIND:START:DURATION (servo-dead: [:ID]), e.g. "
+                         "px4-silent:3:2") from None
     if kind not in FAULT_KINDS or out[1] < 0 or out[2] <= 0:
         raise ValueError(f"--fault {spec!r}: KIND one of {FAULT_KINDS}, START >= 0, "
                          "DURATION > 0")

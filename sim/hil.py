@@ -12,10 +12,16 @@ The companion's live service (`companion run --config configs/hil.yaml`) connect
 the robot. Simulation time is monotonic time since start, so the truth it records (`--truth`)
 lines up with the companion's log stamps for the metrics.
 
-Faults (`--fault KIND:START:DURATION`, seconds after PX4 first enters offboard, i.e. into the
-flight): `px4-silent` cuts the PX4 peer's wire both ways (nothing sent, everything received
-dropped: PX4's own offboard-loss failsafe runs), `mocap-dark` stops the NatNet frames (Motive
-stopped or its network down). Real silences of the UDP peers, for the link-loss dry runs.
+Faults (`--fault KIND:START:DURATION[:ID]`, seconds after PX4 first enters offboard, i.e. into
+the flight), each a real silence on the wire: `px4-silent` cuts the PX4 peer's wire both ways
+(nothing sent, everything received dropped: PX4's own offboard-loss failsafe runs), `mocap-dark`
+stops the NatNet frames (Motive stopped or its network down), `imu-stall` stops HIGHRES_IMU
+while every other stream (heartbeats, attitude) goes on, `servo-dead` makes the servo with bus
+id ID (default: joint 2's) neither answer nor act on anything (its power or cable gone).
+
+What the companion did, as this side saw it, is recorded with the truth (`--truth`): every
+SET_ATTITUDE_TARGET received (`sp_*`), PX4's mode, arming and failsafe changes (`px4_*`), the
+commands answered (`cmd_*`), the servos' joint angles (`arm_q`, on the truth's clock).
 
 One asyncio loop: the physics runs in steps due by the clock (catching up at most
 `MAX_CATCHUP_S` after a host stall, the rest skipped and counted), the NatNet command port on the
@@ -48,7 +54,7 @@ from sim.truth import draw_truth
 from sim.vehicle import Vehicle
 
 MAX_CATCHUP_S = 0.05
-FAULT_KINDS = ("px4-silent", "mocap-dark")
+FAULT_KINDS = ("px4-silent", "mocap-dark", "imu-stall", "servo-dead")
 ARM_EVERY = 4  # physics steps per arm step: the servo bus rate, as in the lockstep engine
 TRUTH_EVERY = 4  # physics steps per recorded truth sample
 
@@ -58,12 +64,15 @@ class HilSim:
                  natnet_command_port: int = 1510, natnet_data_port: int = 1511,
                  servo_joints: tuple[Joint, ...] | None = None, servo_gripper: Joint | None = None,
                  servo_link: str | None = None,
-                 faults: tuple[tuple[str, float, float], ...] = ()):
-        for kind, start, dur in faults:
+                 faults: tuple[tuple, ...] = ()):
+        """`faults`: (kind, start_s, duration_s[, servo id]) each."""
+        for kind, start, dur, *_ in faults:
             if kind not in FAULT_KINDS or start < 0 or dur <= 0:
                 raise ValueError(f"bad fault {kind}:{start}:{dur} (kinds {FAULT_KINDS}, "
                                  "start >= 0 and duration > 0 s after offboard)")
-        self.faults = tuple((k, round(a * 1e9), round((a + d) * 1e9)) for k, a, d in faults)
+        dead_default = sc.companion.arm.joint_servo_ids[1]
+        self.faults = tuple((f[0], round(f[1] * 1e9), round((f[1] + f[2]) * 1e9),
+                             int(f[3]) if len(f) > 3 else dead_default) for f in faults)
         self.offboard_at_ns: int | None = None  # sim time PX4 first entered offboard
         self.fault_log: list[tuple[int, str, bool]] = []  # (sim ns, kind, on)
         prof, comp = sc.profile, sc.companion
@@ -113,6 +122,9 @@ class HilSim:
         self.truth_t: list[int] = []  # monotonic ns
         self.truth_p: list[tuple] = []
         self.truth_q: list[tuple] = []
+        self.truth_arm_q: list[tuple] = []
+        self.px4.setpoints = []  # the peer's view, for the fault tests (see the docstring)
+        self.px4_states: list[tuple] = []  # (sim ns, main mode, sub mode, armed, failsafe)
 
     # ------------------------------------------------------------------ one physics step
     def _step(self, k: int) -> None:
@@ -120,6 +132,9 @@ class HilSim:
         veh, fcu, px4 = self.vehicle, self.fcu, self.px4
         if self.faults:
             self._inject(t)
+        st = (px4.main_mode, px4.sub_mode, px4.armed, px4.failsafe)
+        if not self.px4_states or self.px4_states[-1][1:] != st:
+            self.px4_states.append((t, *st))
         px4.emit(t, veh)
         self.streamer.step(t, veh)
         # before arming the vehicle stands still (the plant has no ground)
@@ -153,6 +168,7 @@ class HilSim:
             self.truth_t.append(self.t0_ns + t)
             self.truth_p.append(o := veh.body_origin_w())
             self.truth_q.append(veh.q)
+            self.truth_arm_q.append(self.arm.q)
             r = qrotate(veh.q, self._tip_b)
             self.truth_tip.append((o[0] + r[0], o[1] + r[1], o[2] + r[2]))
 
@@ -171,8 +187,12 @@ class HilSim:
             self.offboard_at_ns = t
         rel = t - self.offboard_at_ns
         on = {k: False for k in FAULT_KINDS}
-        for kind, a, b in self.faults:
-            on[kind] = on[kind] or a <= rel < b
+        dead: set[int] = set()
+        for kind, a, b, sid in self.faults:
+            active = a <= rel < b
+            on[kind] = on[kind] or active
+            if kind == "servo-dead" and active:
+                dead.add(sid)
         for kind, state in on.items():
             if kind == "px4-silent" and state != px4.link_down:
                 px4.link_down = state
@@ -180,6 +200,14 @@ class HilSim:
             elif kind == "mocap-dark" and state != self.streamer.dark:
                 self.streamer.dark = state
                 self.fault_log.append((t, kind, state))
+            elif kind == "imu-stall" and state != px4.imu_stalled:
+                px4.imu_stalled = state
+                self.fault_log.append((t, kind, state))
+        if self.servo is not None and dead != self.servo.emulator.faults.dead_ids:
+            for sid in dead ^ self.servo.emulator.faults.dead_ids:
+                self.fault_log.append((t, f"servo-dead id {sid}", sid in dead))
+            # one reference swapped: the emulator's thread reads either set, never a half one
+            self.servo.emulator.faults.dead_ids = dead
 
     async def run(self, duration_s: float | None = None, stop: asyncio.Event | None = None,
                   ready=None) -> None:
@@ -222,8 +250,31 @@ class HilSim:
     def save_truth(self, path: str | Path) -> None:
         np.savez(path, t_ns=np.asarray(self.truth_t, dtype=np.int64),
                  p_w=np.asarray(self.truth_p), q_wb=np.asarray(self.truth_q),
-                 tip_w=np.asarray(self.truth_tip),
-                 skipped_steps=self.skipped_steps, steps=self.steps)
+                 tip_w=np.asarray(self.truth_tip), arm_q=np.asarray(self.truth_arm_q),
+                 skipped_steps=self.skipped_steps, steps=self.steps, **self.peer_view())
+
+    def peer_view(self) -> dict[str, np.ndarray]:
+        """What the companion did, as the peers saw it, on the truth's (monotonic) clock."""
+        t0 = self.t0_ns or 0
+        sp = self.px4.setpoints
+        st = self.px4_states
+        cmds = list(self.px4.commands)
+        return {
+            "sp_t_ns": np.asarray([t0 + s[0] for s in sp], dtype=np.int64),
+            "sp_q_wb": np.asarray([s[1] for s in sp]).reshape(-1, 4),
+            "sp_thrust": np.asarray([s[2] for s in sp]),
+            "sp_offboard": np.asarray([s[3] for s in sp], dtype=bool),
+            "px4_t_ns": np.asarray([t0 + s[0] for s in st], dtype=np.int64),
+            "px4_main_mode": np.asarray([s[1] for s in st], dtype=np.int64),
+            "px4_sub_mode": np.asarray([s[2] for s in st], dtype=np.int64),
+            "px4_armed": np.asarray([s[3] for s in st], dtype=bool),
+            "px4_failsafe": np.asarray([s[4] for s in st], dtype=bool),
+            "cmd_command": np.asarray([c[0] for c in cmds], dtype=np.int64),
+            "cmd_result": np.asarray([c[1] for c in cmds], dtype=np.int64),
+            "fault_t_ns": np.asarray([t0 + f[0] for f in self.fault_log], dtype=np.int64),
+            "fault_kind": np.asarray([f[1] for f in self.fault_log], dtype=str),
+            "fault_on": np.asarray([f[2] for f in self.fault_log], dtype=bool),
+        }
 
 
 def serve(sc: Scenario, seed: int, *, px4_url: str, servo_link: str | None, duration_s=None,

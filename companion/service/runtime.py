@@ -10,6 +10,9 @@ mailbox, steps the `Pipeline` and hands its outputs to the sinks; the flight tas
 lifecycle.
 The first SIGTERM/SIGINT ends the flight safely (arm to its failsafe pose through the pipeline,
 PX4 told to land, the log flushed) within `shutdown_grace_s`; a second one forces the exit.
+Both are logged (`/service/event`: "stop_requested", "forced_exit"), as are a servo that stops
+answering and answers again ("servo_lost", "servo_back") and, on stderr, systemd's status and
+the ground's errors, a log that stopped (a full disk: the log itself can no longer say so).
 """
 
 from __future__ import annotations
@@ -36,7 +39,15 @@ from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
 from companion.logging.writer import McapLog
 from companion.modes import manager as modes
-from companion.msgs import Header, InputMsg, MocapPose, ModeRequest, Outputs, ServiceEvent
+from companion.msgs import (
+    Header,
+    InputMsg,
+    MocapPose,
+    ModeRequest,
+    Outputs,
+    ServiceEvent,
+    ServoState,
+)
 from companion.service.recovery import recover_logs, torn_logs
 from companion.service.systemd import Notifier
 from companion.service.ticker import Ticker
@@ -83,7 +94,13 @@ class Service:
         meta = dict(meta or {})
         meta.setdefault("config", json.dumps(to_dict(cfg), sort_keys=True))
         torn = torn_logs(self.log_path.parent, self.log_path)  # a previous run killed
-        self.log = McapLog(self.log_path, meta, cfg.log, backend="process")
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.log = McapLog(self.log_path, meta, cfg.log, backend="process",
+                           on_error=self._log_failed)
+        self._servo_lost: tuple[str, ...] = ()
+        self._servo_warned_ns = -1_000_000_000_000
+        self._took_control = False  # we armed PX4: ours to land and disarm
+        self._events = 0
         self.recovered = recover_logs(torn, self.log, self.clock)
         self.stop = asyncio.Event()
         self.systemd = Notifier()
@@ -108,6 +125,8 @@ class Service:
     def _put(self, msg: InputMsg) -> None:
         self.mailbox.put(msg)
         self.log.write(msg, msg.header.recv_ns)
+        if type(msg) is ServoState:
+            self._watch_servo()
         if type(msg) is MocapPose and msg.valid:
             # one datagram to PX4 for the pose's ODOMETRY and the setpoint of the tick it
             # triggers (PX4 parses both at once; one sendto instead of two)
@@ -128,6 +147,46 @@ class Service:
         if self.ground is not None:
             m = self.pipeline.modes
             self.ground.on_tick(t_ns, out, m.mode, m.since_ns, self._health)
+
+    def _event(self, kind: str, detail: str) -> None:
+        """A `ServiceEvent` in the log (its count: the service's events so far)."""
+        t = self.clock.now_ns()
+        self._events += 1
+        self.log.write(ServiceEvent(header=Header(stamp_ns=t, recv_ns=t, seq=self._events,
+                                                  source="service"),
+                                    kind=kind, detail=detail, count=self._events), t)
+
+    def _watch_servo(self) -> None:
+        """Report the joints the bus declares lost (`ServoBusConfig.lost_after` silent cycles)
+        and those that answer again; the core meanwhile uses the arm's reference for them."""
+        lost = self.servo.health().lost
+        if lost == self._servo_lost:
+            return
+        gone = [n for n in lost if n not in self._servo_lost]
+        back = [n for n in self._servo_lost if n not in lost]
+        self._servo_lost = lost
+        for kind, names, what in (("servo_lost", gone, "not answering"),
+                                  ("servo_back", back, "answering again")):
+            if names:
+                text = f"servo {', '.join(names)} {what}; lost now: {list(lost)}"
+                t = self.clock.now_ns()
+                if t - self._servo_warned_ns >= 1_000_000_000:  # stderr at most once a second
+                    self._servo_warned_ns = t
+                    log.warning("%s", text)
+                self._event(kind, text)
+                if self.ground is not None:
+                    self.ground.report_error(self.clock.now_ns(), "servo", text)
+
+    def _log_failed(self, error: str) -> None:
+        """The log stopped (the writer's thread calls this): say so where it can still be
+        seen. The control loop goes on."""
+        what = f"log stopped: {error}"
+        self.systemd.status(what)
+        loop = self._loop
+        if self.ground is not None and loop is not None:
+            with contextlib.suppress(RuntimeError):  # the loop closed: we are going away
+                loop.call_soon_threadsafe(self.ground.report_error, self.clock.now_ns(),
+                                          "log", what)
 
     def _health(self) -> dict:
         """The counters the ground sees in its health telemetry."""
@@ -204,6 +263,7 @@ class Service:
         live = self.cfg.live
         await self.px4.wait_connected(live.px4.connect_timeout_s)
         log.info("PX4 connected")
+        self._check_px4_idle()
         if live.px4.preflight:
             for f in await preflight(self.px4, self.cfg.px4):
                 (log.warning if f.level == "warning" else log.info)("preflight %s = %s: %s",
@@ -212,11 +272,28 @@ class Service:
                           live.estimator_timeout_s, "a healthy estimate (mocap)")
         log.info("estimator healthy; streaming setpoints")
         await asyncio.sleep(live.px4.prestream_s)
+        self._check_px4_idle()  # (a pilot may have armed meanwhile)
         await self.px4.arm()
+        self._took_control = True
         await self.px4.start_offboard()
         log.info("offboard: flying the mission")
         await self._supervise()
         log.info("mission done")
+
+    def _check_px4_idle(self) -> None:
+        """Take control only of a PX4 on the ground, disarmed. Armed already, it is flying on
+        its own: after a crash of ours (a restarted service) in its offboard-loss failsafe, or
+        a pilot's. We do not know where the mission was; taking offboard would override PX4's
+        failsafe with a mission flown from its start. Refused, logged; PX4 is then told to
+        land (see `_land`), its land detector disarms it."""
+        px4 = self.px4
+        if not px4.armed:
+            return
+        what = (f"PX4 already armed (mode {px4.main_mode}.{px4.sub_mode}"
+                f"{', its failsafe active' if px4.failsafe else ''}"
+                f"{', in offboard' if px4.offboard else ''}): not taking control")
+        self._event("px4_busy", what)
+        raise FlightAborted(what)
 
     async def _supervise(self) -> None:
         """Fly the mission to its end, watching PX4's link and who is in control.
@@ -285,6 +362,16 @@ class Service:
         self._put(ModeRequest(header=Header(stamp_ns=t, recv_ns=t, seq=1, source="service"),
                               request="land", reason=self.result or "end of flight"))
         with contextlib.suppress(Exception):
+            if not self._took_control:  # PX4 flew (or stood) on its own: land it if armed,
+                if self.px4.armed:  # and let its land detector disarm it, never in the air
+                    await self.px4.land()
+                for _ in range(25):  # the core takes the request within a tick or two
+                    if self.pipeline.modes.mode == modes.LANDING:
+                        break
+                    await asyncio.sleep(0.02)
+                if self.ground is not None:  # the ground's telemetry shows how it ended
+                    await asyncio.sleep(min(1.0, 1.5 / self.cfg.live.ground.telemetry_hz))
+                return
             await self.px4.land()
             await asyncio.sleep(self.cfg.live.land_wait_s)
             await self.px4.disarm()
@@ -293,16 +380,23 @@ class Service:
         loop = asyncio.get_running_loop()
         hits = 0
 
-        def on_signal() -> None:
+        self._loop = loop
+
+        def on_signal(sig: signal.Signals) -> None:
             nonlocal hits
             hits += 1
             self.stop.set()
-            if hits > 1:  # the second signal forces
-                log.error("second signal: exiting now")
+            if hits == 1:
+                log.warning("%s: ending the flight (land, arm to its safe pose, flush the log; "
+                            "a second signal forces)", sig.name)
+                self._event("stop_requested", f"{sig.name}: ending the flight")
+            else:  # the second signal forces
+                log.error("second signal (%s): exiting now", sig.name)
+                self._event("forced_exit", f"{sig.name} again: exiting without landing")
                 raise SystemExit(130)
 
         for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, on_signal)
+            loop.add_signal_handler(sig, on_signal, sig)
         gc.freeze()  # setup is done: keep the collector off what will live forever
         # the servo bus and the log feeder run in threads: a 5 ms GIL switch interval (the
         # default) would let either hold up a tick that is due for that long

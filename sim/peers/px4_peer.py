@@ -24,8 +24,11 @@ plane z = 0, landed, and disarmed COM_DISARM_LAND later (the plant has no ground
 stands still). Disarm is accepted in the air, as PX4 does on command. MAV_TYPE GENERIC drops
 the thrust, as PX4's `fill_thrust()` does.
 
-Fault injection for the dry run's link-loss tests: `link_down` cuts the wire both ways (nothing
-sent, everything received dropped), a real silence of the UDP peer.
+Fault injection for the dry run's fault tests: `link_down` cuts the wire both ways (nothing
+sent, everything received dropped), a real silence of the UDP peer; `imu_stalled` stops
+HIGHRES_IMU alone (PX4's IMU driver stuck while its commander and estimator go on). With
+`setpoints` a list, every SET_ATTITUDE_TARGET received is kept there: (now_ns, q ENU/FLU,
+thrust, in offboard).
 """
 
 from __future__ import annotations
@@ -177,6 +180,8 @@ class Px4Peer:
         self.last_sp_ns: int | None = None
         self.last_sp: tuple[tuple, float] | None = None  # (q ENU/FLU, thrust)
         self.link_down = False  # test hook: a cut wire, both ways
+        self.imu_stalled = False  # test hook: no HIGHRES_IMU (the samples are drawn, not sent)
+        self.setpoints: list | None = None  # test record: every setpoint received
         self.client: tuple[int, int] | None = None  # (sysid, compid) of the last commander
         # what was sent and received, for tests comparing the two ends
         self.imu_sent: deque = deque(maxlen=history)  # (time_usec, ImuSample FLU truth)
@@ -391,6 +396,8 @@ class Px4Peer:
             q = q_enu_flu(tuple(m.q))
         self.last_sp_ns = now_ns
         self.last_sp = (q, thrust)
+        if self.setpoints is not None:
+            self.setpoints.append((now_ns, q, thrust, self.main_mode == MAIN_OFFBOARD))
         if self.main_mode == MAIN_OFFBOARD:
             self.fcu.set_setpoint(q, thrust, now_ns * 1e-9)
             self.applied.append((now_ns, q, thrust))
@@ -502,7 +509,7 @@ class Px4Peer:
     def _emit_one(self, msgid: int, now_ns: int, veh: Vehicle) -> None:
         if msgid == mav.MAVLINK_MSG_ID_HIGHRES_IMU:
             s = self.imu.sample(now_ns, veh)
-            if s is None:  # a scripted IMU stall (sim.faults.imu_stalls)
+            if s is None or self.imu_stalled:  # a scripted IMU stall (sim.faults, --fault)
                 return
             tu = now_ns // 1000
             self.imu_sent.append((tu, s))

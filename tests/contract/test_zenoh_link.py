@@ -440,6 +440,13 @@ def test_service_publishes_telemetry_and_obeys_a_ground_estop(tmp_path):
             time.sleep(0.05)
         bad = command(session, "mission", {"tasks": [{"kind": "goto", "target_w": [0, 0, 7]}]})
         assert bad["accepted"] is False and "outside the geofence" in bad["reason"]
+        deadline = time.monotonic() + 10  # the health telemetry counts it
+        while True:
+            with lock:
+                if samples["health"][-1]["ground"]["rejected"] >= 1:
+                    break
+            assert time.monotonic() < deadline, samples["health"][-1]
+            time.sleep(0.05)
         assert command(session, "mode", {"request": "hold"})["accepted"] is True
         answer = command(session, "estop", {"reason": "test drill", "id": "x1"})
         assert answer["accepted"] is True and answer["id"] == "x1"
@@ -457,6 +464,7 @@ def test_service_publishes_telemetry_and_obeys_a_ground_estop(tmp_path):
         health, modes_seen, errors = samples["health"][-1], samples["mode"], samples["errors"]
     assert health["ticks"] > 0 and health["fcu"] is None and health["log"]["failed"] is False
     assert health["ground"]["rejected"] >= 1
+    # PX4 never armed: nothing to land or disarm, the run ends at once (no land_wait_s)
     assert modes_seen[0]["mode"] == "wait_estimator"  # no estimator: it never flew
     assert modes_seen[-1]["mode"] == "landing"  # the e-stop's land request reached the core
     assert any("outside the geofence" in e["text"] for e in errors[-1]["recent"])

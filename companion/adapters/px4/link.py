@@ -456,6 +456,7 @@ class Px4Link:
         self.armed = False
         self.base_mode = 0
         self.custom_mode = 0
+        self.system_status = mavlink2.MAV_STATE_UNINIT  # HEARTBEAT's: PX4's failsafe shows here
         self.vehicle_type: int | None = None
         self.battery_v: float | None = None
         self._status: FcuStatus | None = None
@@ -532,6 +533,11 @@ class Px4Link:
     @property
     def sub_mode(self) -> int:
         return (self.custom_mode >> 24) & 0xFF
+
+    @property
+    def failsafe(self) -> bool:
+        """PX4 says a failsafe is active (its heartbeat's system status CRITICAL or worse)."""
+        return self.system_status in (mavlink2.MAV_STATE_CRITICAL, mavlink2.MAV_STATE_EMERGENCY)
 
     @property
     def offboard(self) -> bool:
@@ -662,6 +668,7 @@ class Px4Link:
         self._hb_in_chunk = True
         self.last_heartbeat_ns = recv_ns
         self.base_mode, self.custom_mode = m.base_mode, m.custom_mode
+        self.system_status = m.system_status
         self.armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         self.vehicle_type = m.type
         if not self.link_ok:
