@@ -426,6 +426,8 @@ class Service:
             else:
                 flight.cancel()
                 exc = flight.exception() if flight.done() and not flight.cancelled() else None
+                if isinstance(exc, FlightAborted) and self.stop.is_set():
+                    exc = None  # it saw the stop (a signal, the e-stop) first: no failure
                 self.result = f"aborted: {exc}" if exc else (self._stop_reason
                                                             or "stopped by signal")
                 code = 0 if exc is None else 1
