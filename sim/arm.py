@@ -77,6 +77,7 @@ class SimArm:
         self.com_b = tuple(float(c) for c in vehicle_com_b)
         self.t_s = 0.0
         self._goals: deque[tuple[float, tuple[float, ...]]] = deque()
+        self._goal_set: tuple[float, ...] | None = None  # the last goals set on the servos
         # gripper: closure 0 (open) .. 1 (closed), moved at a constant rate by its servo
         self.has_gripper = nominal.gripper_servo_id is not None
         self._grip_rate = 1.0 / prof.gripper_travel_s
@@ -151,6 +152,9 @@ class SimArm:
         goals = self._goals
         while goals and goals[0][0] <= self.t_s + half:
             _, qg = goals.popleft()
+            if qg is self._goal_set:  # the very goals already set (a resting reference)
+                continue
+            self._goal_set = qg
             for s, g in zip(self.servos, qg, strict=True):
                 s.set_goal(g)
         if self.has_gripper:
@@ -266,7 +270,8 @@ class SimArm:
         qs = []
         qds = []
         enc = self._enc  # per servo [q, round(q / res)]: a resting joint is not rounded again
-        for s, x, e in zip(self.servos, draws, enc, strict=False):
+        # (zip without strict=: a keyword costs zip's type call a dict, 250 times a second)
+        for s, x, e in zip(self.servos, draws, enc):  # noqa: B905 -- draws has one more
             v = int(x * span)
             noise = (top if top < v else v) - n  # min(v, span - 1) - n
             q = s.q
@@ -277,6 +282,6 @@ class SimArm:
             qds.append(0.0 if qd == 0.0 else round(qd / res) * res)
         recv = t_ns + round(self.latency_ns + (2.0 * draws[N_JOINTS] - 1.0) * self.jitter_ns)
         self.seq += 1
-        return ServoState(header=Header(stamp_ns=t_ns, recv_ns=recv, seq=self.seq,
-                                        source="servo"),
-                          q=tuple(qs), qd=tuple(qds), fresh=_FRESH)
+        return ServoState.make(header=Header.make(stamp_ns=t_ns, recv_ns=recv, seq=self.seq,
+                                                  source="servo"),
+                               q=tuple(qs), qd=tuple(qds), fresh=_FRESH)

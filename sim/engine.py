@@ -15,13 +15,13 @@ import heapq
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
-from companion.dynamics.frames import qrotate, rotmat
+from companion.dynamics.frames import qmul, qrotate, rotmat
 from companion.msgs import Header, Outputs, ServiceEvent
 from sim.arm import SimArm
 from sim.contact import Contact
@@ -153,6 +153,7 @@ class LockstepSim:
         pending: list[tuple[int, int, object]] = []  # (arrival, n, setpoint) to the FCU
         n_sp = 0
         trace = Trace()
+        rows: list[tuple] = []  # the trace by ticks, filled into `trace` after the run
         events = []
         compute: list[int] = []
         clock = time.perf_counter_ns
@@ -207,7 +208,7 @@ class LockstepSim:
                         n_sp += 1
                         heapq.heappush(pending, (t + link.delay_ns(), n_sp, out.setpoint))
                     events.extend(out.events)
-                    self._record(trace, t, out)
+                    self._record(rows, t, out)
                     next_tick += tick_ns
                     if next_tick <= t:  # the host stalled: count it, restart the schedule from now
                         self._overrun(t, t - next_tick + tick_ns, log)
@@ -219,7 +220,7 @@ class LockstepSim:
                     w = veh.w
                     n0, n1, n2 = fnoise.take(3)  # the same draws as three calls, in one
                     gyro = (w[0] + fsig * n0, w[1] + fsig * n1, w[2] + fsig * n2)
-                    fcu.update(t * 1e-9, att.q_est(veh), gyro)
+                    fcu.update(t * 1e-9, qmul(veh.q, att._q_err), gyro)  # att.q_est(veh)
                     next_fcu += fcu_period
                 if k % arm_every == 0:
                     arm_f, arm_t = arm.step_q(arm_dt, veh.q, veh.w, veh.domega_b,
@@ -238,6 +239,8 @@ class LockstepSim:
                     veh.ext_torque_b = (arm_t[0] + ct[0] + pt_b[0], arm_t[1] + ct[1] + pt_b[1],
                                         arm_t[2] + ct[2] + pt_b[2])
                 veh.step(dt, fcu.u)
+            for name, column in zip(_TRACE_FIELDS, zip(*rows, strict=True), strict=False):
+                getattr(trace, name).extend(column)
         finally:
             if gc_was:
                 gc.enable()
@@ -268,44 +271,40 @@ class LockstepSim:
         self.pen_force_n = info.normal_force_n
         return f_w, tau_b
 
-    def _record(self, tr: Trace, t_ns: int, out: Outputs) -> None:
+    def _record(self, rows: list[tuple], t_ns: int, out: Outputs) -> None:
+        """One tick's row of the trace (its fields in `Trace`'s order; see `_TRACE_FIELDS`):
+        one tuple appended per tick, the columns filled once at the end of the run."""
         veh = self.vehicle
         est = out.estimate
         dbg = out.debug
         pipe = self.pipeline
-        tr.t.append(t_ns * 1e-9)
         o = veh.body_origin_w()
-        tr.p_true.append(o)
-        tr.v_true.append(veh.body_origin_velocity_w())
-        tr.q_true.append(veh.q)
-        nan3 = (math.nan,) * 3
-        if est is not None:
-            tr.p_est.append(est.p_w)
-            tr.v_est.append(est.v_w)
-            tr.q_est.append(est.q_wb)
-        else:
-            tr.p_est.append(nan3)
-            tr.v_est.append(nan3)
-            tr.q_est.append((math.nan,) * 4)
-        tr.p_ref.append(dbg.p_ref_w if dbg else nan3)
-        tr.mode.append(pipe.modes.mode)
-        tr.thrust_scale.append(pipe.thrust.scale)
+        nan3 = _NAN3
         if self.sc.profile.planes:  # the tip is followed only where there is a surface
             r = qrotate(veh.q, self.tip_b)
-            tr.tip_true.append((o[0] + r[0], o[1] + r[1], o[2] + r[2]))
+            tip = (o[0] + r[0], o[1] + r[1], o[2] + r[2])
         else:
-            tr.tip_true.append(nan3)
+            tip = nan3
+        if est is not None:
+            p_est, v_est, q_est = est.p_w, est.v_w, est.q_wb
+        else:
+            p_est, v_est, q_est = nan3, nan3, (math.nan,) * 4
         if dbg:
-            tr.tip_ref.append(dbg.tip_ref_w)
-            tr.incl_est.append(dbg.inclination_est_rad)
-            tr.incl_conf.append(dbg.inclination_conf)
+            p_ref, tip_ref, incl, conf = (dbg.p_ref_w, dbg.tip_ref_w, dbg.inclination_est_rad,
+                                          dbg.inclination_conf)
         else:
-            tr.tip_ref.append(nan3)
-            tr.incl_est.append(math.nan)
-            tr.incl_conf.append(math.nan)
-        tr.task.append(pipe.task_index)
-        tr.pen_force_n.append(self.pen_force_n)
-        tr.arm_speed.append(max([abs(s.qd) for s in self.arm.servos]))
+            p_ref, tip_ref, incl, conf = nan3, nan3, math.nan, math.nan
+        rows.append((t_ns * 1e-9, o, veh.body_origin_velocity_w(), veh.q, p_est, v_est, q_est,
+                     p_ref, pipe.modes.mode, pipe.thrust.scale, tip, tip_ref, pipe.task_index,
+                     self.pen_force_n, incl, conf,
+                     max([abs(s.qd) for s in self.arm.servos])))
+
+
+_NAN3 = (math.nan,) * 3
+_TRACE_FIELDS = ("t", "p_true", "v_true", "q_true", "p_est", "v_est", "q_est", "p_ref", "mode",
+                 "thrust_scale", "tip_true", "tip_ref", "task", "pen_force_n", "incl_est",
+                 "incl_conf", "arm_speed")
+assert set(_TRACE_FIELDS) == {f.name for f in fields(Trace)}
 
 
 def _log_outputs(log: Callable[[object, int], None], out: Outputs, t_ns: int) -> None:

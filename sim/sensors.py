@@ -59,9 +59,9 @@ class Imu:
         f, w = veh.imu_average()
         gs, as_ = self.g_sigma, self.a_sigma
         self.seq += 1
-        return ImuSample(
-            header=Header(stamp_ns=t_ns, recv_ns=t_ns + self._link.delay_ns(), seq=self.seq,
-                          source="px4.imu"),
+        return ImuSample.make(
+            header=Header.make(stamp_ns=t_ns, recv_ns=t_ns + self._link.delay_ns(),
+                               seq=self.seq, source="px4.imu"),
             gyro_b=(w[0] + bg[0] + gs * n[6], w[1] + bg[1] + gs * n[7],
                     w[2] + bg[2] + gs * n[8]),
             accel_b=(f[0] + ba[0] + as_ * n[9], f[1] + ba[1] + as_ * n[10],
@@ -100,9 +100,9 @@ class Px4Attitude:
         self.advance()
         self.seq += 1
         w = veh.w
-        return AttitudeSample(
-            header=Header(stamp_ns=t_ns, recv_ns=t_ns + self._link.delay_ns(), seq=self.seq,
-                          source="px4.attitude"),
+        return AttitudeSample.make(
+            header=Header.make(stamp_ns=t_ns, recv_ns=t_ns + self._link.delay_ns(),
+                               seq=self.seq, source="px4.attitude"),
             q_wb=self.q_est(veh), omega_b=(w[0], w[1], w[2]))
 
 
@@ -150,7 +150,7 @@ class Mocap:
         n = self._n
         recv = t_ns + round(self.lat_ns + (2.0 * self._u() - 1.0) * self.jit_ns)
         self.seq += 1
-        header = Header(stamp_ns=t_ns, recv_ns=recv, seq=self.seq, source="mocap")
+        header = Header.make(stamp_ns=t_ns, recv_ns=recv, seq=self.seq, source="mocap")
         if self.occluded(t_ns):
             return MocapPose(header=header, body_id=self.body_id, p_w=(0.0, 0.0, 0.0),
                              q_wb=(1.0, 0.0, 0.0, 0.0), valid=False)
@@ -159,5 +159,6 @@ class Mocap:
         a = self.att_sigma
         n0, n1, n2, n3, n4, n5 = n.take(6)  # attitude noise, then position noise
         q = qmul(veh.q, qexp(a * n0, a * n1, a * n2))
-        return MocapPose(header=header, body_id=self.body_id,
-                         p_w=(p[0] + s * n3, p[1] + s * n4, p[2] + s * n5), q_wb=q, valid=True)
+        return MocapPose.make(header=header, body_id=self.body_id,
+                              p_w=(p[0] + s * n3, p[1] + s * n4, p[2] + s * n5), q_wb=q,
+                              valid=True)

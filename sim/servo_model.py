@@ -48,7 +48,9 @@ class ServoModel:
 
     def set_goal(self, q_goal: float) -> None:
         """Goal position [rad], clamped to the joint limits as the servo's angle limits do."""
-        self.goal = min(max(q_goal, self.q_min), self.q_max)
+        lo, hi = self.q_min, self.q_max
+        g = lo if lo > q_goal else q_goal  # min(max(q_goal, lo), hi), as the builtins take it
+        self.goal = hi if hi < g else g
 
     def step(self, dt: float) -> bool:
         """Advance by dt; False (and nothing done) when the servo rests on its goal, where a

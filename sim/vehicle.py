@@ -25,6 +25,7 @@ DIST_STEP_S = 0.01
 
 # Quad-X in FLU body axes, PX4 motor numbering; spin +1 = reaction torque along +z_b.
 _DIRS = ((1.0, -1.0, 1.0), (-1.0, 1.0, 1.0), (1.0, 1.0, -1.0), (-1.0, -1.0, -1.0))
+assert tuple(d[2] for d in _DIRS) == (1.0, 1.0, -1.0, -1.0)  # Vehicle.step's yaw torque
 
 
 class Vehicle:
@@ -48,6 +49,10 @@ class Vehicle:
         self._levers = (tuple(ry - self.cy for _, ry, _ in self.rotors),
                         tuple(rx - self.cx for rx, _, _ in self.rotors),
                         tuple(spin for _, _, spin in self.rotors))
+        # the step's constants in one tuple: one attribute read per step instead of nineteen
+        self._k = (self.sag_frac, self.sag_time, self.tau_m, self.tmax, self.kappa, self.drag,
+                   self.m, self.g, self.ixx, self.iyy, self.izz, *self._levers[0],
+                   *self._levers[1])
         self.dist_sigma = prof.dist_sigma_n
         self.dist_tau = prof.dist_tau_s
         self._n = normals
@@ -132,11 +137,13 @@ class Vehicle:
         Written out on local floats: this runs at 1 kHz and CPython charges for every call,
         attribute and tuple, so helpers are inlined (same operations, same order)."""
         self.t_flight += dt
-        x = self.t_flight / self.sag_time
-        sag = 1.0 - self.sag_frac * (x if x < 1.0 else 1.0)  # min(1.0, x)
+        (sag_frac, sag_time, tau_m, tmax, kappa, drag, m, g, ixx, iyy, izz,
+         ly0, ly1, ly2, ly3, lx0, lx1, lx2, lx3) = self._k
+        x = self.t_flight / sag_time
+        sag = 1.0 - sag_frac * (x if x < 1.0 else 1.0)  # min(1.0, x)
         if dt != self._dt:  # the physics step is fixed: the exponentials once
             self._dt = dt
-            self._k_motor = 1.0 - math.exp(-dt / self.tau_m)
+            self._k_motor = 1.0 - math.exp(-dt / tau_m)
         k = self._k_motor
         # rotors: speed fraction through the first-order lag toward sqrt(u * sag), T = T_max s^2
         s = self.s
@@ -148,17 +155,15 @@ class Vehicle:
         s2 += (sqrt((0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2)) * sag) - s2) * k
         s3 += (sqrt((0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)) * sag) - s3) * k
         s[0], s[1], s[2], s[3] = s0, s1, s2, s3
-        tmax = self.tmax
         t0, t1, t2, t3 = tmax * (s0 * s0), tmax * (s1 * s1), tmax * (s2 * s2), tmax * (s3 * s3)
         total = t0 + t1 + t2 + t3
 
         # torques about the centre of mass, body axes (the rotors are in the z_b = 0 plane, so
         # a CoM offset along z_b adds no torque from the thrust)
-        (ly0, ly1, ly2, ly3), (lx0, lx1, lx2, lx3), (sp0, sp1, sp2, sp3) = self._levers
         etx, ety, etz = self.ext_torque_b
         tx = ly0 * t0 + ly1 * t1 + ly2 * t2 + ly3 * t3 + etx
         ty = -(lx0 * t0 + lx1 * t1 + lx2 * t2 + lx3 * t3) + ety
-        tz = self.kappa * (sp0 * t0 + sp1 * t1 + sp2 * t2 + sp3 * t3) + etz
+        tz = kappa * (t0 + t1 - t2 - t3) + etz  # the spins (+1, +1, -1, -1) of _DIRS
 
         # rotation matrix once, for every frame change of the step
         qw, qx, qy, qz = self.q
@@ -174,7 +179,6 @@ class Vehicle:
         v = self.v
         vx, vy, vz = v
         # rotor drag: horizontal in body, against the body-frame velocity
-        drag = self.drag
         fbx = -drag * (r00 * vx + r10 * vy + r20 * vz)
         fby = -drag * (r01 * vx + r11 * vy + r21 * vz)
 
@@ -184,11 +188,10 @@ class Vehicle:
             self._disturbance(h)
         d0, d1, d2 = self.dist_w
         efx, efy, efz = self.ext_force_w
-        m = self.m
         ax = (r00 * fbx + r01 * fby + r02 * total + d0 + efx) / m
         ay = (r10 * fbx + r11 * fby + r12 * total + d1 + efy) / m
         azg = (r20 * fbx + r21 * fby + r22 * total + d2 + efz) / m  # az + g
-        az = azg - self.g
+        az = azg - g
         # what an accelerometer at the CoM reads: all non-gravitational force / m, body axes
         sfx = r00 * ax + r10 * ay + r20 * azg
         sfy = r01 * ax + r11 * ay + r21 * azg
@@ -215,7 +218,6 @@ class Vehicle:
         p[1] += vy * dt
         p[2] += vz * dt
 
-        ixx, iyy, izz = self.ixx, self.iyy, self.izz
         # Euler: I dw = tau - w x I w
         dwx = (tx - (wy * izz * wz - wz * iyy * wy)) / ixx
         dwy = (ty - (wz * ixx * wx - wx * izz * wz)) / iyy

@@ -81,8 +81,8 @@ class _Move:
         else:
             r = T - tau
             s, sd, sdd = 1.0 - 0.5 * apk * r * r, apk * r, -apk
-        return JointRef(tuple(a + s * di for a, di in zip(self.q0, self.d, strict=True)),
-                        tuple(sd * di for di in self.d), tuple(sdd * di for di in self.d))
+        return JointRef.make(tuple(a + s * di for a, di in zip(self.q0, self.d, strict=True)),
+                             tuple(sd * di for di in self.d), tuple(sdd * di for di in self.d))
 
 
 class ArmController:
@@ -122,7 +122,7 @@ class ArmController:
         qd = tuple(a + k * ((b - p) / dt - a) for a, b, p in zip(prev.qd, q, prev.q, strict=True))
         qdd = tuple(a + k * ((b - p) / dt - a) for a, b, p in zip(prev.qdd, qd, prev.qd,
                                                                      strict=True))
-        ref = JointRef(q, qd, qdd)
+        ref = JointRef.make(q, qd, qdd)
         self.move = None
         self._stream.append((t, ref))
         return ref

@@ -54,6 +54,7 @@ from companion.reference.trajectory import RefSample
 
 FAILSAFE_DESCENT_MPS = 0.3
 _ZERO = (0.0, 0.0, 0.0)
+_NAN3 = (math.nan,) * 3
 
 
 _MISSION_PAUSED = (modes.READY, modes.FAILSAFE)
@@ -123,8 +124,8 @@ class Pipeline:
             self._apply(msg)
         commands = self._commands
 
-        hdr = Header(stamp_ns=t_ns, recv_ns=t_ns, seq=self.tick, source="core")
-        record = TickRecord(header=hdr, tick=self.tick, consumed=consumed)
+        hdr = Header.make(stamp_ns=t_ns, recv_ns=t_ns, seq=self.tick, source="core")
+        record = TickRecord.make(header=hdr, tick=self.tick, consumed=consumed)
         est = self.ekf.estimate(t_ns, hdr)
         healthy = est is not None and est.healthy
         self._watch_imu(t_ns)
@@ -166,8 +167,7 @@ class Pipeline:
 
         f0_w, n0_b = self._arm_wrench(est, t_m)
         arm_only_w = f0_w  # the force balance counts the pen's push as the surface's
-        tip_goal_b = (math.nan,) * 3
-        tip_ref = (math.nan,) * 3
+        tip_goal_b = tip_ref = _NAN3
         if tip is not None and mode in (modes.AERIAL, modes.TERRESTRIAL):
             tip_ref = tip[0] if sample.drawing else tip_ref
             f0_w, n0_b, tip_goal_b = self._track_tip(t_m, est, ref, sample, f0_w, n0_b)
@@ -189,16 +189,17 @@ class Pipeline:
                                                          arm_force_w)
             torque_b, self._pressing_n = n0_b, 0.0
         if self.cfg.aerial.compensate_arm and self.cfg.aerial.compensate_arm_torque:
-            q_sp = qmul(q_sp, qexp(*self.torque_ff.update(dt, torque_b)))
+            ox, oy, oz = self.torque_ff.update(dt, torque_b)
+            q_sp = qmul(q_sp, qexp(ox, oy, oz))
         u = self.thrust.to_normalized(thrust_n)
         self.thrust.command(u, dt)
         self._thrust_n, self._arm_force_w = self.thrust.to_newtons(u), arm_only_w
-        setpoint = AttitudeSetpoint(header=hdr, q_wb=q_sp, thrust=u, thrust_n=thrust_n)
+        setpoint = AttitudeSetpoint.make(header=hdr, q_wb=q_sp, thrust=u, thrust_n=thrust_n)
         if self._imu_stale:  # the loop above ran on a frozen estimate: not that
             setpoint = self._blind_setpoint(hdr, mode)
         nan = math.nan
         incl, conf, force_n = self._mhe_debug()
-        debug = ControlDebug(
+        debug = ControlDebug.make(
             header=hdr, mode=mode, p_ref_w=ref.p_w, v_ref_w=ref.v_w, a_ref_w=ref.a_w,
             yaw_ref=ref.yaw, force_w=force_w, arm_force_w=f0_w, arm_torque_b=n0_b,
             hover_thrust=self.thrust.hover_thrust, thrust_scale=self.thrust.scale,
@@ -208,7 +209,7 @@ class Pipeline:
             heading_rad=info.alpha_rad if info else nan,
             heading_sp_rad=info.alpha_sp_rad if info else nan,
             thrust_shortfall_n=info.shortfall_n if info else nan,
-            # passed by name, not as **kwargs (which would pack every argument into a dict)
+            # by name, through `make` (a class call would pack the arguments into a dict)
             inclination_est_rad=incl, inclination_conf=conf, contact_force_est_n=force_n)
         return self._outputs(hdr, setpoint, self._joint_goals(hdr, t_m), est, debug, record,
                              events)
@@ -483,7 +484,7 @@ class Pipeline:
     def _joint_goals(self, hdr: Header, t_m: float) -> JointGoals:
         j = self.arm.ref(t_m)
         grip = self.arm.gripper if self.cfg.arm.gripper_servo_id is not None else None
-        return JointGoals(header=hdr, q=j.q, qd=j.qd, gripper=grip)
+        return JointGoals.make(header=hdr, q=j.q, qd=j.qd, gripper=grip)
 
     @property
     def task_index(self) -> int:
@@ -535,7 +536,9 @@ class Pipeline:
                                 f"refused q_wb={list(sp.q_wb)} thrust={sp.thrust}")
                 sp = self._level_setpoint(hdr)
         if jg is not None:
-            if joint_goals_ok(jg):
+            last = self._last_jg  # the same (immutable) reference as last tick's passed
+            if (last is not None and jg.q is last.q and jg.qd is last.qd
+                    and jg.gripper == last.gripper) or joint_goals_ok(jg):
                 self._last_jg = jg
             else:
                 self.diags.note(hdr.stamp_ns, "output_guarded", "joint_goals",
@@ -544,8 +547,8 @@ class Pipeline:
                 jg = None if last is None else JointGoals(header=hdr, q=last.q,
                                                           qd=(0.0,) * len(last.q),
                                                           gripper=last.gripper)
-        return Outputs(setpoint=sp, joint_goals=jg, estimate=est, debug=debug, record=record,
-                       events=tuple(events), diagnostics=self.diags.take())
+        return Outputs.make(setpoint=sp, joint_goals=jg, estimate=est, debug=debug,
+                            record=record, events=tuple(events), diagnostics=self.diags.take())
 
     def _watch_imu(self, t_ns: int) -> None:
         """An IMU stall: the EKF cannot predict, its estimate freezes (and is flagged

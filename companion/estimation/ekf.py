@@ -306,7 +306,9 @@ class Ekf:
     def on_imu(self, msg: ImuSample) -> None:
         t = msg.header.stamp_ns
         g, a = msg.gyro_b, msg.accel_b
-        if not (_finite3(g) and _finite3(a)) or (self._imu_ns is not None and t <= self._imu_ns):
+        fin = math.isfinite
+        if not (fin(g[0]) and fin(g[1]) and fin(g[2]) and fin(a[0]) and fin(a[1]) and fin(a[2])) \
+                or (self._imu_ns is not None and t <= self._imu_ns):
             self.counters.imu_rejected += 1
             return
         period = t - self._imu_ns if self._imu_ns is not None else 0
@@ -395,10 +397,13 @@ class Ekf:
             j = i + 1
             nxt = hist[j]
             hist.insert(j, _Snap(t_m, tuple(kf.nom), kf.P, nxt.gyro, nxt.accel, nxt.period_ns))
-        for k in range(j + 1, len(hist)):  # replay the newer IMU samples
+        prev_ns = hist[j].stamp_ns
+        for k in range(j + 1, len(hist)):  # replay the newer IMU samples (_predict, inlined)
             s = hist[k]
-            self._predict(s.gyro, s.accel, s.stamp_ns - hist[k - 1].stamp_ns, s.period_ns)
+            dt_ns = s.stamp_ns - prev_ns
+            kf.predict((s.gyro, s.accel, dt_ns * 1e-9, max(s.period_ns, dt_ns) * 1e-9))
             s.nom, s.P = tuple(kf.nom), kf.P
+            prev_ns = s.stamp_ns
         return True
 
     # ------------------------------------------------------------------ outputs
@@ -428,19 +433,25 @@ class Ekf:
         dt = dt_ns * 1e-9
         px, py, pz, vx, vy, vz, qw, qx, qy, qz, bgx, bgy, bgz, bax, bay, baz = self.kf.nom
         g, f = self._gyro, self._accel
-        w = (g[0] - bgx, g[1] - bgy, g[2] - bgz)
+        w = (wx, wy, wz) = (g[0] - bgx, g[1] - bgy, g[2] - bgz)
         q = (qw, qx, qy, qz)
         awx, awy, awz = qrotate(q, (f[0] - bax, f[1] - bay, f[2] - baz))
         awz -= self.kf.g
         h = 0.5 * dt * dt
         p = (px + vx * dt + awx * h, py + vy * dt + awy * h, pz + vz * dt + awz * h)
         v = (vx + awx * dt, vy + awy * dt, vz + awz * dt)
-        if dt > 0.0:
-            q = qnormalize(qmul(q, qexp(w[0] * dt, w[1] * dt, w[2] * dt)))
+        if dt > 0.0:  # qnormalize(qmul(q, qexp(w dt))), the product written out
+            ew, ex, ey, ez = qexp(wx * dt, wy * dt, wz * dt)
+            rw = qw * ew - qx * ex - qy * ey - qz * ez
+            rx = qw * ex + qx * ew + qy * ez - qz * ey
+            ry = qw * ey - qx * ez + qy * ew + qz * ex
+            rz = qw * ez + qx * ey - qy * ex + qz * ew
+            nq = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
+            q = (rw / nq, rx / nq, ry / nq, rz / nq)
         imu_fresh = t_ns - self._t_ns <= self._max_extrap_ns
         age = (t_ns - self._last_accept_ns) * 1e-9 if self._last_accept_ns is not None else math.inf
         pos_std = self.pos_std_m()
-        return StateEstimate(
+        return StateEstimate.make(
             header=stamp, p_w=p, v_w=v, q_wb=qcanonical(q), omega_b=w,
             bias_gyro_b=(bgx, bgy, bgz), bias_accel_b=(bax, bay, baz), pos_std_m=pos_std,
             healthy=imu_fresh and self._healthy_at(t_ns, pos_std), mocap_age_s=age)
@@ -482,10 +493,12 @@ class Ekf:
         self.kf.predict(u=(gyro, accel, dt, max(period_ns, dt_ns) * 1e-9))  # P symmetrised
 
     def _step(self, t: int, g, a, period: int) -> None:
-        self._predict(g, a, t - self._t_ns, period)
+        dt_ns = t - self._t_ns
+        kf = self.kf
+        kf.predict((g, a, dt_ns * 1e-9, max(period, dt_ns) * 1e-9))  # _predict, inlined
         self._t_ns = t
         hist = self._hist
-        hist.append(_Snap(t, tuple(self.kf.nom), self.kf.P, g, a, period))
+        hist.append(_Snap(t, tuple(kf.nom), kf.P, g, a, period))
         horizon = t - self._hist_ns
         while len(hist) > 2 and hist[1].stamp_ns <= horizon:
             del hist[0]

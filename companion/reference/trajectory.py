@@ -67,8 +67,8 @@ class _Line:
 
     def at(self, tau: float):
         s, v, a = _distance(self.v, self.t_ramp, self.duration, self.amax, tau)
-        u = self.u
-        return (tuple(p + s * x for p, x in zip(self.p0, u, strict=True)),
+        u, p = self.u, self.p0  # written out: this runs every tick
+        return ((p[0] + s * u[0], p[1] + s * u[1], p[2] + s * u[2]),
                 (v * u[0], v * u[1], v * u[2]), (a * u[0], a * u[1], a * u[2]))
 
 
@@ -97,12 +97,14 @@ class _Circle:
         s, v, at = _distance(self.v, self.t_ramp, self.duration, self.at_max, tau)
         th = s / self.r
         c, sn = math.cos(th), math.sin(th)
-        r, e1, e2 = self.r, self.e1, self.e2
-        radial = tuple(c * a + sn * b for a, b in zip(e1, e2, strict=True))
-        tangent = tuple(-sn * a + c * b for a, b in zip(e1, e2, strict=True))
-        p = tuple(o + r * x for o, x in zip(self.c, radial, strict=True))
-        vel = tuple(v * x for x in tangent)
-        acc = tuple(at * t - (v * v / r) * q for t, q in zip(tangent, radial, strict=True))
+        r, (a0, a1, a2), (b0, b1, b2), o = self.r, self.e1, self.e2, self.c
+        # written out (this runs every tick), the same operations as per component
+        r0, r1, r2 = c * a0 + sn * b0, c * a1 + sn * b1, c * a2 + sn * b2  # radial
+        t0, t1, t2 = -sn * a0 + c * b0, -sn * a1 + c * b1, -sn * a2 + c * b2  # tangent
+        p = (o[0] + r * r0, o[1] + r * r1, o[2] + r * r2)
+        vel = (v * t0, v * t1, v * t2)
+        k = v * v / r
+        acc = (at * t0 - k * r0, at * t1 - k * r1, at * t2 - k * r2)
         return p, vel, acc
 
 

@@ -99,3 +99,26 @@ def test_fast_decoders_build_the_same_object_as_init(cls, data):
     # the object is a normal frozen instance: hashable where the fields are, immutable
     with pytest.raises(dataclasses.FrozenInstanceError):
         back.header = HDR
+
+
+ALL_MSGS = sorted((c for c in vars(msgs).values()
+                   if isinstance(c, type) and dataclasses.is_dataclass(c)),
+                  key=lambda c: c.__name__)
+
+
+@pytest.mark.parametrize("cls", ALL_MSGS, ids=lambda c: c.__name__)
+@settings(max_examples=10, deadline=None)
+@given(data=st.data())
+def test_make_builds_the_same_object_as_the_class_call(cls, data):
+    """`cls.make(...)`, the per-tick constructor without the class call's keyword dict, gives
+    the object `cls(...)` gives (defaults included), frozen like it."""
+    msg = data.draw(_strategy(cls))
+    every = {f.name: getattr(msg, f.name) for f in dataclasses.fields(cls)}
+    made = cls.make(**every)
+    assert type(made) is cls and made == msg and codec.encode(made) == codec.encode(msg)
+    required = {f.name: every[f.name] for f in dataclasses.fields(cls)
+                if f.default is dataclasses.MISSING}
+    assert cls.make(**required) == cls(**required)
+    first = dataclasses.fields(cls)[0].name
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(made, first, every[first])
