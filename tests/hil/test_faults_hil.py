@@ -227,12 +227,19 @@ def test_mocap_dark_0_5s_coasts_to_the_timeout_then_resumes(faulty):
     unhealthy = [e.header.stamp_ns for e in est if not e.healthy]
     assert all(t >= a + 450_000_000 for t in unhealthy), (a, unhealthy[:3])
     after = [m for m in faulty.modes() if a <= m[0] <= b + 2_500_000_000]
-    if unhealthy:  # handed over, then back: the descent, 1 s healthy, the mission again
+    if unhealthy:  # handed over, then back (judged: those two; a later episode is not the gap's)
+        after = after[:2]
+        from companion.core.pipeline import FAILSAFE_DESCENT_MPS
+
         assert [(p, n) for _t, p, n, _r in after] == [("aerial", "failsafe_descend"),
                                                       ("failsafe_descend", "aerial")], after
-    else:
+        t, p = faulty.truth["t_ns"], faulty.truth["p_w"]
+        sel = (t >= a) & (t <= after[1][0])  # level, no lower than the descent took it
+        assert np.linalg.norm(p[sel, :2], axis=1).max() < 0.08
+        assert p[sel, 2].min() > 1.0 - FAILSAFE_DESCENT_MPS * (after[1][0] - a) * 1e-9 - 0.05
+    else:  # coasted through: on its point
         assert after == [], after
-    assert _truth_error(faulty, a, b + 2_000_000_000) < 0.1
+        assert _truth_error(faulty, a, b + 1_000_000_000) < 0.05
 
 
 @pytest.mark.slow
