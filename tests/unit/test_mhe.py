@@ -165,11 +165,12 @@ def test_a_wrong_cone_is_left_behind():
 
 def test_wheels_normal_beats_the_force_direction_under_lateral_friction():
     """Heading across a 60 deg slope the wheels hold ~m g sin(60) sideways: the force direction
-    (the paper's reading) is off by degrees, the normal with the axle component removed is not."""
+    (the paper's reading) is off by degrees, the normal with the axle component removed is not.
+    The force's readings alone (no plane fit: test_mhe_geometry.py)."""
     st = make_stream(60.0, seed=2, disturbance_n=0.0, heading0_deg=60.0, t_roll=2.0)
     errs = {}
     for model in ("wheels", "force"):
-        mhe = ContactMhe(MheConfig(normal_model=model), st.mass_nominal)
+        mhe = ContactMhe(MheConfig(normal_model=model, geometry=False), st.mass_nominal)
         sols, idx = run(mhe, st, every=3)
         t = (st.t_ns[idx] - st.t_contact_ns) * 1e-9
         e = np.degrees(np.array([s.inclination_rad for s in sols]) - st.gamma_rad)
@@ -210,7 +211,7 @@ def test_config_is_described_and_validated():
     assert rows and all(r["desc"] for r in rows)
     assert all(r["unit"] or r["type"] in ("int", "bool", "str") or r["name"] in {
         "thrust_std_frac", "noise_bound_sigma", "mu_cone", "cone_release_sigma", "mu_roll",
-        "mu_roll_spread"} for r in rows)
+        "mu_roll_spread", "geom_reject_sigma", "thrust_bias_frac"} for r in rows)
     assert load(MheConfig, {"horizon": 50}).horizon == 50
     with pytest.raises(ValueError):
         load(MheConfig, {"horizon": 1})

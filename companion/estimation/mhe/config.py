@@ -61,6 +61,36 @@ class MheConfig:
     surface_avg_s: float = param(1.0, "s", 0.0, 100.0,
                                  "the surface estimate averages the normal over this long while "
                                  "the contact holds (a plane does not move; 0 = no averaging)")
+    geometry: bool = param(True, "", desc="fuse the plane of the contact's mocap positions and "
+                           "axle directions with the force's normal (an addition to the paper: "
+                           "geometry.py)")
+    axle_std_rad: float = param(0.005, "rad", 1e-5, 1.0,
+                                "geometry: error of the axle direction y_b (EKF attitude, slow: "
+                                "all readings of a contact count as one)")
+    geom_floor_rad: float = param(0.001, "rad", 0.0, 1.0,
+                                  "geometry: error floor of the fitted normal (flatness, axle "
+                                  "offset from the tracked origin)")
+    geom_min_points: int = param(12, "", 3, 100000, "geometry: fewest points for a fit")
+    geom_min_force_n: float = param(5.0, "N", 0.0, 1000.0,
+                                    "geometry: points only while pressing this hard (at a "
+                                    "wall's first newtons a wheel may still be off it)")
+    geom_min_step_m: float = param(0.001, "m", 0.0, 1.0,
+                                   "geometry: a point per this much motion (standing still "
+                                   "adds none)")
+    geom_min_span_m: float = param(0.01, "m", 0.0, 10.0,
+                                   "geometry: shortest path (main direction) for a fit")
+    geom_reject_sigma: float = param(4.0, "", 1.0, 100.0,
+                                     "geometry: drop points farther from the plane than this "
+                                     "many robust sigma (a wheel lifting)")
+    geom_gap_s: float = param(0.5, "s", 0.0, 100.0,
+                              "geometry: a contact resuming after this long without starts a "
+                              "new plane")
+    thrust_bias_frac: float = param(0.01, "", 0.0, 0.5,
+                                    "geometry: thrust-scale error left by the online "
+                                    "calibration, as the force's normal's error in the fusion")
+    force_floor_rad: float = param(0.01, "rad", 0.0, 1.0,
+                                   "geometry: error floor of the force's normal in the fusion "
+                                   "(friction not modelled: the pen's drag)")
     roll_speed_eps_mps: float = param(0.01, "m/s", 1e-4, 1.0,
                                       "speed over which the rolling friction's sign is smoothed")
     contact_force_min_n: float = param(1.5, "N", 0.0, 100.0,

@@ -30,8 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.estimation.mhe.config import MheConfig
+from companion.estimation.mhe.geometry import ContactPlane, fuse
+from companion.estimation.mhe.geometry import inclination_std as fused_std
 from companion.estimation.mhe.inclination import (
     cone_frame,
+    cross3,
     inclination_of,
     inclination_std,
     normal_from_force,
@@ -87,15 +90,21 @@ class MheSolution:
 
     force_w: contact force on the vehicle, world, N (the arm's known force excluded).
     normal_w: surface normal estimate (unit, world, from the surface to the vehicle): the
-      instantaneous normals of this contact averaged over cfg.surface_avg_s (a plane does not
-      move; the averaging starts afresh with each contact).
+      force's normal (normal_force_w) fused with the plane of the contact's positions when
+      cfg.geometry and the path spans enough (geometry.py: an addition to the paper).
+    normal_force_w: the force's reading (the paper's): the instantaneous normals of this contact
+      averaged over cfg.surface_avg_s (a plane does not move; the averaging starts afresh with
+      each contact).
     inclination_rad: angle of normal_w to the vertical (floor 0, wall pi/2); nan without contact.
-    inclination_std_rad: std of the instantaneous normal from the force covariance (inf without
-      contact); the average's is smaller but its errors (disturbance, friction) are correlated.
-    normal_inst_w: this solve's normal alone.
-    confidence: 0..1, 1 - std / cfg.confidence_std_rad while in contact, else 0.
-    converged: in contact with std <= cfg.converged_std_rad for cfg.converged_hold_s, then held
-      until the contact ends (or the cone is released: another surface).
+    inclination_std_rad: std of inclination_rad: the force's (its covariance, plus
+      cfg.force_floor_rad with geometry) fused with the plane fit's (inf without contact).
+    force_std_rad: std of the instantaneous force normal from the force covariance alone (the
+      average's is smaller but its errors, disturbance and friction, are correlated).
+    plane_span_m: the contact path's length behind the plane fit (nan: no fit, force only).
+    normal_inst_w: this solve's force normal alone.
+    confidence: 0..1, 1 - inclination_std_rad / cfg.confidence_std_rad in contact, else 0.
+    converged: in contact with force_std_rad <= cfg.converged_std_rad for cfg.converged_hold_s,
+      then held until the contact ends (or the cone is released: another surface).
     contact: the normal force exceeds cfg.contact_force_min_n.
     ok: the solver succeeded (else the fields hold the unconstrained filter's estimate).
     status: 'ok', 'warmup' (window not full: the filter's estimate), 'failed: <solver status>'
@@ -106,9 +115,12 @@ class MheSolution:
     stamp_ns: int
     force_w: Vec3
     normal_w: Vec3
+    normal_force_w: Vec3
     normal_inst_w: Vec3
     inclination_rad: float
     inclination_std_rad: float
+    force_std_rad: float
+    plane_span_m: float
     confidence: float
     converged: bool
     contact: bool
@@ -176,6 +188,10 @@ class ContactMhe:
         self.retries = 0  # warm-started solves that failed and were repeated cold
         self.projected = 0  # solves whose newest force was moved into the cone (round-off)
         self.form.set_bounds(lbx, ubx)
+        self.plane = ContactPlane(cfg.mocap_pos_std_m, cfg.axle_std_rad, cfg.geom_floor_rad,
+                                  cfg.geom_min_points, cfg.geom_min_span_m,
+                                  cfg.geom_reject_sigma, cfg.geom_min_step_m) if cfg.geometry \
+            else None
         self.reset()
 
     # ------------------------------------------------------------------------------ input
@@ -191,6 +207,11 @@ class ContactMhe:
         self._converged = False
         self._surf: np.ndarray | None = None  # averaged normal of the current contact
         self._surf_ns = 0
+        self._plane_total = 0  # nodes pushed when the plane last took the new ones
+        self._plane_ns = 0  # the last solve in contact that fed the plane
+        self._gate: tuple = (None, None)  # the plane's gate: the last normal, its tilt cov
+        if self.plane is not None:
+            self.plane.reset()
 
     def set_mass(self, mass_kg: float) -> None:
         """From the next node on (a payload grasped); the window's older steps then use the new
@@ -396,7 +417,6 @@ class ContactMhe:
             std = inclination_std(cov_f, fn, spread)
         contact = fn >= cfg.contact_force_min_n and float(np.dot(f, nrm)) > 0.0
         std = std if contact else math.inf
-        conf = max(0.0, min(1.0, 1.0 - std / cfg.confidence_std_rad)) if contact else 0.0
         # converged latches for the contact: the std dips at each rolling reversal (friction of
         # unknown sign), the surface does not change
         good = ok and contact and std <= cfg.converged_std_rad
@@ -409,18 +429,61 @@ class ContactMhe:
         if good and (stamp - self._conv_since) * 1e-9 >= cfg.converged_hold_s:
             self._converged = True
         converged = self._converged and contact
-        surf = self._average(nrm, std, contact and ok, stamp)
-        if ok and solved:  # the cone follows the contact's averaged normal, not one solve's
+        surf_f = self._average(nrm, std, contact and ok, stamp)
+        surf, std_n, span = self._with_geometry(surf_f, std, y_b,
+                                                contact and ok and status == "ok", fn)
+        conf = max(0.0, min(1.0, 1.0 - std_n / cfg.confidence_std_rad)) if contact else 0.0
+        if ok and solved:  # the cone follows the contact's normal, not one solve's
             self._update_cone(surf, conf, y_b, i)
         ms = (time.perf_counter_ns() - t0_ns) * 1e-6  # all but building the result
         return MheSolution(
             stamp_ns=stamp, force_w=tuple(f.tolist()), normal_w=tuple(surf.tolist()),
-            normal_inst_w=tuple(nrm.tolist()),
+            normal_force_w=tuple(surf_f.tolist()), normal_inst_w=tuple(nrm.tolist()),
             inclination_rad=inclination_of(surf) if contact else math.nan,
-            inclination_std_rad=std, confidence=conf, converged=converged, contact=contact,
+            inclination_std_rad=std_n if contact else math.inf, force_std_rad=std,
+            plane_span_m=span, confidence=conf, converged=converged, contact=contact,
             ok=ok, status=status, solve_ms=ms, iterations=iters,
             p_w=tuple((np.asarray(x[0:3]) * 1e-3).tolist()), v_w=tuple(v.tolist()),
             cone_active=self._cone is not None and cfg.friction_cone)
+
+    def _force_bias_var(self, n_f: np.ndarray, d_f, fn: float) -> float:
+        """What the force's covariance leaves out, as a variance of its normal: the thrust
+        model's error (a scale error ds moves F by ds T z_b: its part across the normal over
+        |F_n| tilts it, ~3 deg for 2 % at 10 N, far more at a wall's first few N) and a floor
+        for the friction not modelled (the pen's drag)."""
+        row = self.buf.rows[self.buf.n - 1]
+        tz = float(row[C_U1]) * row[C_Z: C_Z + 3]
+        across = abs(float(tz @ d_f)) if d_f is not None else float(
+            np.linalg.norm(tz - float(tz @ n_f) * n_f))
+        tilt = self.cfg.thrust_bias_frac * across / max(fn, 1e-6)
+        return tilt * tilt + self.cfg.force_floor_rad ** 2
+
+    def _with_geometry(self, n_f: np.ndarray, std_f: float, y_b, contact: bool, fn: float):
+        """(normal, its inclination's std, the plane fit's span or nan): the force's normal
+        fused with the plane of this contact's positions (geometry.py; not in the paper). The
+        nodes pushed since the last solve join the plane while the force says contact."""
+        plane, b = self.plane, self.buf
+        if plane is None or not contact:
+            self._plane_total = b.total
+            return n_f, std_f, math.nan
+        stamp = self.t0_ns + round(b.rows[b.n - 1][C_T] * 1e9)
+        if (stamp - self._plane_ns) * 1e-9 > self.cfg.geom_gap_s:
+            plane.reset()  # a new contact: the positions of the last one are elsewhere
+            self._gate = (None, None)
+        self._plane_ns = stamp
+        new = min(b.total - self._plane_total, b.n)
+        if new > 0 and fn >= self.cfg.geom_min_force_n:  # both wheels pressed on
+            rows = b.rows[b.n - new: b.n]
+            plane.add(rows[:, C_YP: C_YP + 3] * 1e-3, rows[:, C_Y: C_Y + 3], *self._gate)
+        self._plane_total = b.total
+        fit = plane.fit()
+        d_f = None if y_b is None else cross3(y_b, n_f)
+        if d_f is not None:
+            d_f /= max(math.sqrt(float(d_f @ d_f)), 1e-12)
+        var_f = std_f * std_f + self._force_bias_var(n_f, d_f, fn)
+        n, basis, cov = fuse(n_f, var_f, d_f, fit)
+        self._gate = (n, basis.T @ np.minimum(cov, 1.0) @ basis)
+        return n, fused_std(n, basis, cov), math.nan if fit is None else fit.span_m
 
     def _average(self, nrm: np.ndarray, std: float, contact: bool, stamp: int) -> np.ndarray:
         """Information-weighted (1/std^2) mean of the normals of the current contact, forgetting
@@ -468,3 +531,5 @@ class ContactMhe:
         if (stamp - self._out_since) * 1e-9 >= self.cfg.cone_release_s:
             self._cone, self._out_since = None, None
             self._converged, self._conv_since, self._surf = False, None, None
+            if self.plane is not None:  # another surface: its plane starts afresh
+                self.plane.reset()

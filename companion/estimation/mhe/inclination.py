@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     # np.cross costs ~15 us per call on 3-vectors (axis handling); this ~1 us
     return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
                      a[0] * b[1] - a[1] * b[0]))
@@ -50,7 +50,7 @@ def normal_from_force(f_w: np.ndarray, y_b: np.ndarray | None, v_w: np.ndarray |
             raw += (mu_roll * math.tanh(sp / speed_eps) * float(np.linalg.norm(fp)) / sp) * s
     mag = float(np.linalg.norm(raw))
     n = raw / mag if mag > 1e-12 else np.array((0.0, 0.0, 1.0))
-    d = _cross(y_b, n)  # the normal can only turn about the axle
+    d = cross3(y_b, n)  # the normal can only turn about the axle
     return n, mag, d
 
 
@@ -68,13 +68,13 @@ def wheel_normal(f_w: np.ndarray, cov_f: np.ndarray, v_w: np.ndarray, cov_v: np.
              + (mu_roll * (1.0 - th)) ** 2)
     if sp < 1e-6:
         return n_f, mag, math.sqrt(var_f)
-    n_k = _cross(y_b, s / sp)
+    n_k = cross3(y_b, s / sp)
     if np.dot(n_k, n_f) < 0.0:
         n_k = -n_k
     var_k = float(n_f @ cov_v @ n_f) / (sp * sp) + kin_floor * kin_floor
-    phi = math.atan2(float(np.dot(_cross(n_f, n_k), y_b)), float(np.dot(n_f, n_k)))
+    phi = math.atan2(float(np.dot(cross3(n_f, n_k), y_b)), float(np.dot(n_f, n_k)))
     w = var_f / (var_f + var_k)
-    n = math.cos(w * phi) * n_f + math.sin(w * phi) * _cross(y_b, n_f)
+    n = math.cos(w * phi) * n_f + math.sin(w * phi) * cross3(y_b, n_f)
     return n, mag, math.sqrt(var_f * var_k / (var_f + var_k))
 
 
@@ -102,4 +102,4 @@ def cone_frame(n: np.ndarray, y_b: np.ndarray | None) -> np.ndarray:
         ref = np.array((0.0, 1.0, 0.0))
         t1 = ref - np.dot(ref, n) * n
     t1 /= np.linalg.norm(t1)
-    return np.concatenate((n, t1, _cross(n, t1)))
+    return np.concatenate((n, t1, cross3(n, t1)))
