@@ -187,7 +187,8 @@ def test_mhe_with_geometry_beats_the_force_under_a_thrust_bias(gamma_deg):
     online scale would leave if the battery sagged unseen): the force's normal is degrees off,
     the fused one within 0.3 deg once the path spans a few cm (the fit is in use from then on).
     """
-    st = make_stream(gamma_deg, seed=1, disturbance_n=0.0, t_approach=0.8, t_roll=3.0)
+    st = make_stream(gamma_deg, seed=1, disturbance_n=0.0, t_approach=0.8, t_roll=3.0,
+                     fn0=12.0)  # pressing as when drawing (>= 10 N), above geom_min_force_n
     st.thrust_n *= 1.03
     out = {}
     for geom in (False, True):
@@ -203,3 +204,13 @@ def test_mhe_with_geometry_beats_the_force_under_a_thrust_bias(gamma_deg):
     assert np.max(err_g[late]) < 0.3
     spans = [s.plane_span_m for s, tt in zip(sols, t, strict=True) if tt >= 1.5]
     assert np.all(np.isfinite(spans))
+
+
+def test_no_plane_while_pressing_lightly():
+    """Pressing under geom_min_force_n (a wheel may still be off the wall): no points, the
+    force's reading alone."""
+    st = make_stream(30.0, seed=2, disturbance_n=0.0, t_approach=0.8, t_roll=1.5, fn0=4.0)
+    sols, _ = run(ContactMhe(MheConfig(), st.mass_nominal), st, every=3)
+    assert any(s.contact for s in sols)
+    assert all(math.isnan(s.plane_span_m) for s in sols)
+    assert all(s.normal_w == s.normal_force_w for s in sols)

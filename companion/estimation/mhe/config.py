@@ -71,9 +71,9 @@ class MheConfig:
                                   "geometry: error floor of the fitted normal (flatness, axle "
                                   "offset from the tracked origin)")
     geom_min_points: int = param(12, "", 3, 100000, "geometry: fewest points for a fit")
-    geom_min_force_n: float = param(5.0, "N", 0.0, 1000.0,
-                                    "geometry: points only while pressing this hard (at a "
-                                    "wall's first newtons a wheel may still be off it)")
+    geom_min_force_n: float = param(8.0, "N", 0.0, 1000.0,
+                                    "geometry: points only while pressing this hard (on a "
+                                    "wall at 5 N a wheel was still ~1 mm off it)")
     geom_min_step_m: float = param(0.001, "m", 0.0, 1.0,
                                    "geometry: a point per this much motion (standing still "
                                    "adds none)")

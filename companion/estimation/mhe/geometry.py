@@ -33,7 +33,8 @@ a point farther from the current estimate's plane than `reject` x the residual s
 std of that plane at the point (from its tilt covariance) is left out (loose while the force
 alone carries the estimate, tight once the geometry does); a long run of rejections (the plane
 was wrong, or it is another one) starts the fit afresh. Points are taken only while the force
-estimate presses `geom_min_force_n` (at a wall's first newtons a wheel may still be off it).
+estimate presses `geom_min_force_n` (on the sim's wall at 5 N a wheel was still ~1 mm off it
+for the first cm of path: those points tilted a 2 cm fit by 3 deg).
 """
 
 from __future__ import annotations
