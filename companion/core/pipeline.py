@@ -90,6 +90,7 @@ class Pipeline:
         self._mhe_next: MheSolution | None = None
         self._mocap: list[MocapPose] = []
         self.mhe_failures = 0
+        self._adopted_std = math.inf  # the inclination std of the surface adopted last
         self.tick = 0
         self.last_t_ns: int | None = None
         self.last_imu: ImuSample | None = None
@@ -329,11 +330,13 @@ class Pipeline:
         if est is None or not near:
             if self.mhe.buf.n:
                 self.mhe.reset()
+                self._adopted_std = math.inf
             self.mhe_solution = None
             return
         u = self.thrust.to_newtons(self.thrust.u_lagged)
         for m in poses:
-            self.mhe.push(m.header.stamp_ns, m.p_w, est.q_wb, u, self._arm_force_w)
+            if m.valid:  # a lost frame carries no position (the sim's is zeros)
+                self.mhe.push(m.header.stamp_ns, m.p_w, est.q_wb, u, self._arm_force_w)
         if self.tick % self.cfg.mhe_every_ticks or self.mhe.buf.n == 0:
             return
         try:
@@ -353,15 +356,28 @@ class Pipeline:
         self._adopt_surface(sol)
 
     def _adopt_surface(self, sol: MheSolution) -> None:
-        """While settling on it after contact (the MHE's normal averages over the settle):
-        rolling adds the pen's friction and the wheels' to the force, which tilt its direction
-        by degrees at ~10 N of pressing; a plane is a plane, so it is estimated still, and the
-        last estimate before rolling is kept."""
+        """An estimated surface replaces its prior (or the last estimate). While settling on it
+        after contact: once converged (the MHE's force normal averages over the settle). While
+        rolling, the force alone is tilted by degrees (the pen's and the wheels' friction at
+        ~10 N of pressing), so the estimate is only replaced by one of smaller std that the
+        contact's plane fit improves (geometry.py, not in the paper), or by the first converged
+        one if the settle had none (a wall pressed lightly on a wrong prior): the controller's
+        K(gamma), |F|(gamma), theta_d, the tip tracker and the next tasks follow it."""
         surf = self._surface_attached
-        if (surf is None or not sol.converged or self.modes.mode != modes.CONTACT
-                or self._known_inclination(surf.name)):
+        mode = self.modes.mode
+        if surf is None or not sol.converged or self._known_inclination(surf.name):
             return
-        est = KnownSurface(surf.name, surf.point_w, Surface.from_normal(sol.normal_w))
+        if mode == modes.CONTACT:
+            pass
+        elif mode != modes.TERRESTRIAL or sol.inclination_std_rad >= self._adopted_std or not (
+                math.isfinite(sol.plane_span_m) or self._adopted_std == math.inf):
+            return
+        self._adopted_std = sol.inclination_std_rad
+        n = sol.normal_w
+        if n[2] < 0.0:  # a wall estimated a fraction past vertical: surfaces do not overhang
+            h = math.hypot(n[0], n[1])
+            n = (n[0] / h, n[1] / h, 0.0)
+        est = KnownSurface(surf.name, surf.point_w, Surface.from_normal(n))
         self._surface_attached = est
         self.mission.surfaces[surf.name] = est  # the next tasks are planned on it
 

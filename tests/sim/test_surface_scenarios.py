@@ -14,9 +14,14 @@ from sim.scenario import load_scenario
 pytestmark = pytest.mark.slow
 
 
-def _run(name: str, seed: int = 0):
-    r = LockstepSim(load_scenario(name), seed).run()
+def _run(name: str, seed: int = 0, overrides: tuple[str, ...] = ()):
+    r = LockstepSim(load_scenario(name, list(overrides)), seed).run()
     return r, compute(r)
+
+
+# the whiteboard of circle-terrestrial-90 as a surface of unknown inclination (prior 80 deg)
+UNKNOWN_WALL = ("surfaces=[{name: whiteboard, point_w: [1.0, 0.0, 1.0], inclination_deg: 80, "
+                "inclination_known: false, azimuth_deg: 180}]")
 
 
 def test_circle_aerial_90_draws_within_the_bounds_of_the_issue():
@@ -60,12 +65,25 @@ def test_mocap_occluded_while_attached_presses_in_place_then_leaves():
 def test_mhe_estimates_a_slope_it_is_not_told_and_the_circle_is_drawn_on_it():
     r, m = _run("circle-incline-60", 0)
     assert not m["failsafe_hold"]
-    # drawing: the pen's friction in the force balance
-    assert m["inclination_err_deg"] < 2.0 and m["inclination_settle_s"] < 0.5
+    # drawing: the pen's friction in the force balance, the plane of the rolled path fused
+    assert m["inclination_err_deg"] < 1.0 and m["inclination_settle_s"] < 0.5
     assert m["inclination_adopted_err_deg"] < 1.0
     # a regression bound, not the issue's goal (max < 1 cm): the lens leaves the arm little
     # margin across the body and the vehicle's sideways tracking eats it (see the README)
     assert m["strokes_drawn"] == 1 and m["tip_error_avg_m"] < 0.012
+
+
+@pytest.mark.parametrize("name, overrides, settle_s", [
+    ("circle-incline-30", (), 0.5),
+    # on the wall the prior (80 deg) has the controller press ~3 N for the first second: the
+    # force's angle is degrees off until it presses harder (the settle is the pressing's).
+    # Seed 0 there ends the drawing in the thrust-margin failsafe after 8.7 s of rolling (the
+    # controller's, not the estimate's: the inclination metric covers the contact up to it)
+    ("circle-terrestrial-90", (UNKNOWN_WALL,), 2.0)])
+def test_mhe_estimates_a_slope_and_a_wall_it_is_not_told(name, overrides, settle_s):
+    _, m = _run(name, 0, overrides)
+    assert m["strokes_drawn"] == 1
+    assert m["inclination_err_deg"] < 1.0 and m["inclination_settle_s"] < settle_s
 
 
 def test_mhe_in_the_loop_on_a_known_slope():
