@@ -49,6 +49,12 @@ class TipConfig:
     pen_down_s: float = param(0.4, "s", 0.0, 5.0,
                                "a drawing starts by holding still this long while the arm puts "
                                "the pen on the figure's start (not scored as drawing)")
+    pen_lift_m: float = param(0.01, "m", 0.0, 0.1,
+                              "putting the pen down on a stroke's start, it is carried this "
+                              "far off the surface")
+    pen_move_mps: float = param(0.25, "m/s", 0.01, 2.0,
+                                "... at up to this speed (the pen-down lasts at least "
+                                "pen_down_s)")
     heading_margin_deg: float = param(3.0, "deg", 0.0, 45.0,
                                       "the lens keeps its heading this far inside the band "
                                       "the terrestrial controller may steer in (room to "
@@ -62,6 +68,15 @@ class TipConfig:
                                           "this hard: their side friction (mu_s N, ~6 N) "
                                           "holds the pen's drag and the arm's reaction "
                                           "across them (at 2 N they slid sideways)")
+    joint_centring_radps: float = param(1.5, "rad/s", 0.0, 6.0,
+                                        "while tracking, the arm's spare (4th) degree of "
+                                        "freedom moves joints 2-4 away from their limits this "
+                                        "fast from a limit (0: off; ArmModel.centring_step)")
+    lens_stretch: float = param(1.0, "", 1.0, 3.0,
+                                "the lens' height over the figure's: the vehicle rolls this "
+                                "much further up and down than the tip (the arm reaches ~0.17 m "
+                                "along the heading but only ~0.10 m across it), so a smaller "
+                                "heading gives the same width")
     max_heading_deg: float = param(30.0, "deg", 0.0, 90.0,
                                    "drawing on a surface: the vehicle's path keeps its heading "
                                    "within this of the uphill direction (on a wall, a sideways "
@@ -76,9 +91,10 @@ class TipGoal:
 
 
 class TipTracker:
-    def __init__(self, cfg: TipConfig, model: ArmModel):
+    def __init__(self, cfg: TipConfig, model: ArmModel, dt_s: float):
         self.cfg = cfg
         self.model = model
+        self.centring_step = cfg.joint_centring_radps * dt_s  # per call (one a tick)
         self.q: np.ndarray | None = None
         self.out_of_reach = 0  # ticks whose target the arm could not reach
 
@@ -104,7 +120,11 @@ class TipTracker:
         q_pred = qmul(q_wb, qexp(omega_b[0] * L, omega_b[1] * L, omega_b[2] * L))
         target = tuple(tip_w[i] - c.press_m * n_w[i] - p_pred[i] for i in range(3))
         p_b = qrotate_inv(q_pred, target)
-        q0 = self.q if self.q is not None else np.asarray(q_now, dtype=float)
+        if self.q is None:
+            q0 = np.asarray(q_now, dtype=float)
+        else:  # the spare joint steered away from the limits first (ArmModel.centring_step)
+            q0 = self.model.centring_step(self.q, self.centring_step) if self.centring_step \
+                else self.q
         res = self.model.ik_tip_b(p_b, q0=q0, tol_m=2e-6, max_iter=12, restarts=0)
         if not res.reached and res.error_m > 1e-3:
             # the warm start can sit in a joint limit of the redundant chain: try the seeds,

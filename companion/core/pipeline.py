@@ -71,7 +71,7 @@ class Pipeline:
         self.aerial = AerialController(cfg.aerial, cfg.vehicle)
         self.torque_ff = TorqueFeedForward(cfg.px4, cfg.vehicle.rotor_max_thrust_n)
         self.terrestrial = TerrestrialController(cfg.terrestrial, cfg.vehicle)
-        self.tip = TipTracker(cfg.tip, self.arm_model)
+        self.tip = TipTracker(cfg.tip, self.arm_model, cfg.tick_period_ns * 1e-9)
         tc = cfg.terrestrial
         self.contact = ContactMonitor(cfg.contact, tc.wheel_radius_m, tc.half_track_m)
         self.modes = modes.ModeManager(cfg.require_offboard)

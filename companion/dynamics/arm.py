@@ -101,6 +101,9 @@ class ArmModel:
         self.gravity_mps2 = gravity_mps2
         self.q_min = np.array(cfg.q_min_rad)
         self.q_max = np.array(cfg.q_max_rad)
+        self._q_mid = 0.5 * (self.q_min + self.q_max)
+        self._q_half = 0.5 * (self.q_max - self.q_min)
+        self._centre_scale = float(np.mean(self._q_half[1:]))
         self.R_b0 = cfg.R_b0
         self.p_b0 = np.array(cfg.p_b0_m, dtype=float)
         self.p_5_tip = np.array(cfg.p_5_tip_m, dtype=float)
@@ -328,6 +331,23 @@ class ArmModel:
             if best_err <= tol_m:
                 return IkResult(IkStatus.REACHED, best_q, best_err, iters)
         return IkResult(IkStatus.NOT_REACHED, best_q, best_err, iters)
+
+    def centring_step(self, q, step_rad: float) -> np.ndarray:
+        """Joints 2-4 moved towards the middle of their ranges through the tip's null space
+        (the tip stays, to first order), joint 2..4 at a limit by up to ~`step_rad`.
+
+        The arm has one joint more than a tip position needs. A warm-started least-squares IK
+        leaves that spare motion to drift, and on a drawing it drifts into a limit, where the
+        chain loses a direction: on a wall, joints 3 and 4 sat at their limits and froze the
+        tip across the body while its target moved 9 cm (a reachable target: the other
+        branch of the redundancy reaches it). Gradient of H = 1/2 sum ((q_i - mid_i) / half_i)^2
+        over joints 2..4; joint 1 turns all round and is left free."""
+        q = np.asarray(q, dtype=float)
+        J = self.tip_jacobian_b(q)[0:3]
+        g = self._centre_scale * (q - self._q_mid) / self._q_half ** 2  # ~1 at a limit
+        g[0] = 0.0
+        null = g - J.T @ np.linalg.solve(J @ J.T + 1e-9 * np.eye(3), J @ g)
+        return np.clip(q - step_rad * null, self.q_min, self.q_max)
 
     def ik_tip_w(self, p_w_target, p_wb, R_wb, q0=None, **kw) -> IkResult:
         """`ik_tip_b` for a world target and the vehicle at p_wb, R_wb."""

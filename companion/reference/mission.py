@@ -9,15 +9,17 @@ Drawing (whole-body split, see companion/control/tip.py): the task's path is the
 named surface. In flight the vehicle follows it at the wheel radius plus `aerial_standoff_m` off
 the surface, facing it. On the surface the vehicle is a unicycle whose heading must stay within
 `max_heading_deg` of uphill (on a wall, a sideways heading hangs the weight on the wheels' side
-friction: mg / mu_s = 39 N of normal force, 0.9 of the maximum thrust). Its path keeps the tip's
-uphill coordinate z and narrows the across coordinate y to a lens, y_v = sign(y) min(|y|, L(z)),
-L = A (1 - (z/h)^2)^2 on the figure's half height h: vertical tangents at the top and bottom (the
-vehicle stops and rolls back without turning), slope at most 8 A / (3 sqrt(3) h), which sets A
-from the heading limit. The arm covers the rest, y - y_v (at most 9 cm for the 0.15 m circle,
-inside the arm's +-10 cm across the body at the wheels' distance). A stroke narrower than
-twice `tip.arm_across_m` (a letter's) is rolled straight instead: the vehicle keeps the stroke's
-middle across and follows it uphill and down, heading uphill, and the arm draws its width (a
-column). An `attach` right before a drawing aims at where that drawing's vehicle path starts.
+friction: mg / mu_s = 39 N of normal force, 0.9 of the maximum thrust). Its path narrows the
+tip's across coordinate y to a lens, y_v = sign(y) min(|y|, L(z)), L = A (1 - (z/h)^2)^2 on the
+figure's half height h, and stretches its uphill coordinate, z_v = k z (`tip.lens_stretch`; the
+arm reaches ~0.17 m along the heading, only ~0.10 m across it): vertical tangents at the top and
+bottom (the vehicle stops and rolls back without turning), slope dy_v/dz_v at most
+8 A / (3 sqrt(3) k h), which sets A from the heading limit. The arm covers the rest, y - y_v
+across and z - z_v along. A stroke narrower than twice `tip.arm_across_m` (a letter's) is rolled
+straight instead: the vehicle keeps the stroke's middle across and follows it uphill and down,
+heading uphill, and the arm draws its width (a column). A drawing starts with the pen carried,
+lifted off the surface, from under the vehicle to the stroke's start. An `attach` right before
+a drawing aims at where that drawing's vehicle path starts.
 """
 
 from __future__ import annotations
@@ -82,11 +84,12 @@ class _Lens:
     """The vehicle's path on the surface for a tip path (module docstring)."""
 
     def __init__(self, tip_seg, centre: Vec3, surf: KnownSurface, half_height: float,
-                 max_heading_rad: float, offset: Vec3):
+                 max_heading_rad: float, offset: Vec3, stretch: float = 1.0):
         self.tip, self.c, self.offset = tip_seg, centre, offset
         self.up, self.across = surf.surface.uphill_w, surf.surface.across_w
         self.h = half_height
-        self.A = math.tan(max_heading_rad) * half_height / _LENS_SLOPE
+        self.k = stretch
+        self.A = math.tan(max_heading_rad) * stretch * half_height / _LENS_SLOPE
         self.duration = tip_seg.duration
 
     def _p(self, tau: float) -> Vec3:
@@ -96,7 +99,8 @@ class _Lens:
         x = min(1.0, abs(z) / self.h)
         lim = self.A * (1.0 - x * x) ** 2
         y_v = math.copysign(min(abs(y), lim), y)
-        return _add(_add(p, self.across, y_v - y), self.offset)
+        return _add(_add(_add(p, self.across, y_v - y), self.up, (self.k - 1.0) * z),
+                    self.offset)
 
     def at(self, tau: float):
         e = _FD_S
@@ -132,6 +136,40 @@ class _Delayed:
         if tau < self.delay:
             return self.seg.at(0.0)[0], _ZERO, _ZERO
         return self.seg.at(tau - self.delay)
+
+
+class _PenDown:
+    """The pen from `a` to `b` over `duration` (minimum jerk), lifted up to `lift` off the
+    surface of normal `n` on the way and put down at `b`."""
+
+    def __init__(self, a: Vec3, b: Vec3, n: Vec3, lift: float, duration: float):
+        self.a, self.b, self.n, self.lift, self.duration = a, b, n, lift, duration
+
+    def _p(self, tau: float) -> Vec3:
+        x = min(1.0, max(0.0, tau / self.duration)) if self.duration > 0 else 1.0
+        s = x * x * x * (10.0 + x * (6.0 * x - 15.0))
+        h = self.lift * math.sin(math.pi * min(1.0, 1.25 * s))  # down before the end
+        return _add(_add(self.a, tuple(bi - ai for ai, bi in zip(self.a, self.b,
+                                                                  strict=True)), s), self.n, h)
+
+    def at(self, tau: float):
+        e = _FD_S
+        p0, pm, pp = self._p(tau), self._p(tau - e), self._p(tau + e)
+        return (p0, tuple((b - a) / (2 * e) for a, b in zip(pm, pp, strict=True)),
+                tuple((b - 2 * c + m) / (e * e) for m, c, b in zip(pm, p0, pp, strict=True)))
+
+
+class _Then:
+    """One segment, then another."""
+
+    def __init__(self, first, second):
+        self.first, self.second = first, second
+        self.duration = first.duration + second.duration
+
+    def at(self, tau: float):
+        if tau < self.first.duration:
+            return self.first.at(tau)
+        return self.second.at(tau - self.first.duration)
 
 
 class _Offset:
@@ -179,6 +217,7 @@ class Mission:
         self._tip_segs: list[tuple[float, object]] = []
         self.end_w: Vec3 = _ZERO
         self.t_end = 0.0
+        self._pen_down_s = 0.0  # this drawing's pen-down (planned with it)
         self.done = False
 
     def extended(self, tasks) -> Mission:
@@ -225,7 +264,7 @@ class Mission:
         if self._tip_segs and not self.done and tau >= self._tip_segs[0][0]:
             t0, seg = self._tip_segs[0]
             tip = seg.at(min(tau - t0, seg.duration))
-            drawing = tau >= t0 + self.cfg.tip.pen_down_s
+            drawing = tau >= t0 + self._pen_down_s
         over = self.done or tau >= self.t_end
         if over:
             v, a = _ZERO, _ZERO
@@ -295,9 +334,16 @@ class Mission:
         y = surf.facing_yaw()
         if math.dist(p, start) > 1e-3:  # to the figure's start, the pen along (not drawing)
             add(_Line(p, start, vmax, amax), y)
-        # the pen is put down on the start first, the vehicle holding still
-        d = self.cfg.tip.pen_down_s
-        add(_Delayed(veh, d), y, tip_seg=_Delayed(tip, d))
+        # the pen is put down on the start first, the vehicle holding still: carried in a
+        # straight line lifted off the surface from where the arm holds it (between the wheels
+        # on a surface, off the start in flight); a joint move would cut through the surface
+        tc = self.cfg.tip
+        n = surf.n_w
+        b = tip.at(0.0)[0]
+        a = _add(start, n, -self.cfg.terrestrial.wheel_radius_m)  # on the surface, under it
+        d = max(tc.pen_down_s, 1.875 * math.dist(a, b) / tc.pen_move_mps)  # min-jerk peak
+        self._pen_down_s = d
+        add(_Delayed(veh, d), y, tip_seg=_Then(_PenDown(a, b, n, tc.pen_lift_m, d), tip))
 
     def _stroke(self, i: int, vmax: float, amax: float):
         """(tip segment, vehicle segment) of drawing task i. The tip's: a line from `center_w`
@@ -334,7 +380,7 @@ class Mission:
         heading = min(math.radians(tc.max_heading_deg),
                       max(0.0, band - math.radians(tc.heading_margin_deg)))
         return tip, _Lens(tip, task.center_w, surf, task.radius_m, heading,
-                          tuple(r_wh * x for x in n))
+                          tuple(r_wh * x for x in n), tc.lens_stretch)
 
     def stroke_start_w(self, i: int) -> Vec3 | None:
         """The point on the surface under the vehicle where drawing task i starts (an attach

@@ -408,3 +408,65 @@ def test_config_refuses_bad_values(change, fragment):
     with pytest.raises(ConfigError, match=fragment):
         load(ArmModelConfig, change)
     assert load(ArmModelConfig, {"gripper_servo_id": 5}).gripper_servo_id == 5
+
+
+# ---------------------------------------------------------------- the spare degree of freedom
+def _centring_cost(arm, q):
+    u = (np.asarray(q) - arm._q_mid) / arm._q_half
+    return float(np.sum(u[1:] ** 2))
+
+
+def test_centring_step_keeps_the_tip_and_moves_away_from_the_limits():
+    arm = MODELS["nominal"]
+    rng = np.random.default_rng(7)
+    for _ in range(30):
+        q = rng.uniform(arm.q_min + 0.05, arm.q_max - 0.05)
+        q1 = arm.centring_step(q, 1e-3)
+        moved = np.linalg.norm(q1 - q)
+        # along the null space: the tip moves by second order only
+        assert np.linalg.norm(arm.tip_pose_b(q1)[1] - arm.tip_pose_b(q)[1]) <= 0.05 * moved + 1e-9
+        assert _centring_cost(arm, q1) <= _centring_cost(arm, q) + 1e-12
+    # joint 1 turns all round: never pulled towards its middle for its own sake
+    q = np.array([2.5, 0.0, 0.0, 0.0])
+    assert arm.centring_step(q, 0.01)[0] == pytest.approx(2.5, abs=1e-12)
+
+
+# the tip goals in the body frame (mm) of circle-terrestrial-90 seed 1, every 0.2 s from 8.0 s:
+# 9.4-10.4 s lie beyond the arm's reach across the body (|y| > 104 mm)
+_WALL_GOALS_MM = [
+    (170.1, -0.3, 31.8), (153.0, 5.7, 80.8), (148.8, 19.1, 88.4), (154.4, 37.3, 78.2),
+    (154.5, 55.8, 80.0), (150.5, 82.6, 92.7), (145.0, 101.9, 106.3), (105.5, 109.8, 139.5),
+    (107.4, 114.3, 135.6), (120.3, 115.6, 125.3), (122.8, 115.1, 125.3), (133.1, 112.9, 117.4),
+    (144.4, 108.5, 110.0), (153.9, 98.8, 105.6), (163.5, 86.9, 99.8), (163.0, 78.6, 101.0),
+    (162.8, 70.8, 94.2), (163.0, 64.7, 83.0), (169.7, 61.5, 57.3), (171.1, 56.1, 48.0),
+    (166.4, 45.5, 59.4), (151.1, 30.3, 87.9), (130.4, 12.3, 114.1), (108.0, -3.0, 135.2),
+    (96.9, -19.0, 143.4), (97.6, -36.0, 142.9), (108.0, -54.2, 136.4), (114.4, -73.8, 133.6),
+    (114.8, -94.5, 134.0)]
+
+
+def test_tracking_with_centring_escapes_the_joint_limit_trap():
+    """A wall drawing (circle-terrestrial-90, seed 1): reaching for targets beyond the arm's
+    reach pushed joints 3 and 4 into their limits, and there the warm-started IK stayed: the
+    tip froze across the body while the target moved 15 cm back into reach. The same goals at
+    250 Hz, warm-started as the tip tracker does: without centring the last 1.6 s end 9 cm
+    off; with it the out-of-reach stretch costs ~1 cm and every later goal is reached."""
+    arm = MODELS["nominal"]
+    goals = np.array(_WALL_GOALS_MM) / 1000.0
+    path = np.concatenate([np.linspace(goals[i], goals[i + 1], 50, endpoint=False)
+                           for i in range(len(goals) - 1)])
+
+    def errors(step):
+        q = arm.ik_tip_b(goals[0], q0=[-0.98, 1.12, 0.0, 0.7]).q  # the drawing's first pose
+        out = []
+        for p in path:
+            if step:
+                q = arm.centring_step(q, step)
+            res = arm.ik_tip_b(p, q0=q, tol_m=2e-6, max_iter=12, restarts=0)
+            q = res.q
+            out.append(res.error_m)
+        return np.array(out)
+
+    stuck, free = errors(0.0), errors(1.5 / 250)
+    assert stuck[-400:].max() > 0.05  # the trap is real
+    assert free[-400:].max() < 1e-5
+    assert free.max() < 0.02

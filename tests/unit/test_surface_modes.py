@@ -152,6 +152,52 @@ def test_drawing_on_the_wall_keeps_the_heading_and_leaves_the_rest_to_the_arm():
     assert 0.05 < worst < 0.1  # the arm's share: inside its reach across the body
 
 
+def _wall_circle(k: float, head: float):
+    """(config, the arm's largest share across, pen-down tip samples, the lens' start) of the
+    0.15 m wall circle planned with lens_stretch k and max_heading_deg head; checks the
+    lens' invariants on the way."""
+    cfg = load(CompanionConfig, {
+        "surfaces": [WALL], "tip": {"lens_stretch": k, "max_heading_deg": head},
+        "mission": [{"kind": "attach", "surface": "wall", "target_w": [1.0, 0.0, 1.15]},
+                    {"kind": "circle", "tip": True, "surface": "wall",
+                     "center_w": [1.0, 0.0, 1.0], "radius_m": 0.15, "speed_mps": 0.1}]})
+    m = Mission(cfg)
+    m.start_next(0.0, (0.0, 0.0, 1.0))
+    m.start_next(0.0, (0.83, 0.0, 1.15))
+    lim = math.tan(math.radians(head))
+    start, down, worst, t = None, [], 0.0, 0.0
+    while t < m.t_end:
+        s = m.sample(t)
+        t += 0.02
+        if s.tip is None:  # rolling to the lens' start first
+            continue
+        p, v, tip = s.ref.p_w, s.ref.v_w, s.tip[0]
+        start = start or p
+        if not s.drawing:
+            down.append(tip)
+        else:
+            assert math.hypot(tip[1], tip[2] - 1.0) == pytest.approx(0.15, abs=1e-9)
+            assert p[2] - 1.0 == pytest.approx(k * (tip[2] - 1.0), abs=1e-9)
+            worst = max(worst, abs(tip[1] - p[1]))
+        if math.hypot(v[1], v[2]) > 1e-3:
+            assert abs(v[1]) <= lim * abs(v[2]) * 1.02 + 1e-4  # the heading limit
+    return cfg, worst, down, start
+
+
+def test_a_stretched_lens_rolls_further_at_a_smaller_heading_and_the_pen_is_carried_down():
+    """lens_stretch k: the vehicle's uphill coordinate is k times the tip's (about the
+    centre), its slope against it still within the heading limit, and the arm's share across
+    smaller at the same heading; the pen-down carries the tip from under the vehicle to the
+    stroke's start off the surface, not drawing."""
+    cfg, worst, down, start = _wall_circle(1.7, 22.0)
+    assert worst < _wall_circle(1.0, 22.0)[1] - 0.01
+    assert start[0] == pytest.approx(1.0 - cfg.terrestrial.wheel_radius_m)
+    assert down[0] == pytest.approx((1.0, start[1], start[2]), abs=1e-4)
+    assert min(x for x, _, _ in down) == pytest.approx(1.0 - cfg.tip.pen_lift_m, abs=1e-3)
+    assert down[-1][0] == pytest.approx(1.0, abs=1e-3)
+    assert math.hypot(down[-1][1], down[-1][2] - 1.0) == pytest.approx(0.15, abs=2e-3)
+
+
 def test_a_hold_request_from_the_ground_leaves_the_surface_and_holds():
     m = _manager_in(modes.TERRESTRIAL)
     ev = m.request(30 * S, "hold", "")
