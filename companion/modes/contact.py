@@ -60,6 +60,12 @@ class ContactConfig:
     settle_s: float = param(0.5, "s", 0.0, 5.0,
                             "after contact, hold still this long before rolling (the pitch "
                             "into the terrestrial attitude and the press settle)")
+    unknown_press_n: float = param(10.0, "N", 0.0, 50.0,
+                                   "on a surface of unknown inclination the wheels press at "
+                                   "least this hard, settling and rolling: the MHE reads its "
+                                   "normal from the force's direction (~0.1 N / F_n rad: "
+                                   "degrees off at the ~2 N a prior asks for) and fits the "
+                                   "plane of the path only while pressing >= 8 N")
     shortfall_n: float = param(1.5, "N", 0.0, 50.0,
                                "x_r force the terrestrial controller could not produce ...")
     shortfall_s: float = param(0.3, "s", 0.0, 5.0,

@@ -75,11 +75,9 @@ def test_mhe_estimates_a_slope_it_is_not_told_and_the_circle_is_drawn_on_it():
 
 @pytest.mark.parametrize("name, overrides, settle_s", [
     ("circle-incline-30", (), 0.5),
-    # on the wall the prior (80 deg) has the controller press ~3 N for the first second: the
-    # force's angle is degrees off until it presses harder (the settle is the pressing's).
-    # Seed 0 there ends the drawing in the thrust-margin failsafe after 8.7 s of rolling (the
-    # controller's, not the estimate's: the inclination metric covers the contact up to it)
-    ("circle-terrestrial-90", (UNKNOWN_WALL,), 2.0)])
+    # on a surface it is not told the controller presses >= contact.unknown_press_n (at the
+    # ~3 N the 80 deg prior asks for, the force's angle was degrees off for over a second)
+    ("circle-terrestrial-90", (UNKNOWN_WALL,), 0.5)])
 def test_mhe_estimates_a_slope_and_a_wall_it_is_not_told(name, overrides, settle_s):
     _, m = _run(name, 0, overrides)
     assert m["strokes_drawn"] == 1
