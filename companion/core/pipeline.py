@@ -178,9 +178,9 @@ class Pipeline:
             mass, arm_force_w = self.total_mass_kg, (0.0, 0.0, 0.0)
         info = None
         if mode in modes.ON_SURFACE:
-            # the pen down or drawing: its drag must not slide the wheels; an unknown surface:
+            # drawing: the pen's drag must not slide the wheels; an unknown surface:
             # pressed hard enough for the MHE to read it
-            press = self.cfg.tip.drawing_normal_force_n if tip is not None else 0.0
+            press = self.cfg.tip.drawing_normal_force_n if sample.drawing else 0.0
             if not self._known_inclination(surf.name):
                 press = max(press, self.cfg.contact.unknown_press_n)
             q_sp, thrust_n, info = self.terrestrial.update(
