@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from companion.core.inputs import plausible, problem
+from companion.core.inputs import finite, plausible, problem
 from companion.msgs import AttitudeSetpoint, Diagnostic, Header, InputMsg, JointGoals
 
 REPEAT_NS = 1_000_000_000  # a fault that persists is logged again at most once a second
@@ -62,15 +62,10 @@ def admit(t_ns: int, inputs: Sequence[InputMsg], diags: Diagnostics) -> list[Inp
     return ok
 
 
-def _finite(v) -> bool:
-    s = sum(v)  # finite iff every value is (but for an overflow, which takes the slow check)
-    return s - s == 0.0 or all(math.isfinite(x) for x in v)
-
-
 def setpoint_ok(sp: AttitudeSetpoint) -> bool:
     q = sp.q_wb
     n = math.nan
-    if len(q) == 4 and _finite(q):
+    if len(q) == 4 and finite(q):
         w, x, y, z = q
         n = math.sqrt(w * w + x * x + y * y + z * z)
     return abs(n - 1.0) < 0.01 and math.isfinite(sp.thrust) and 0.0 <= sp.thrust <= 1.0 \
@@ -78,4 +73,4 @@ def setpoint_ok(sp: AttitudeSetpoint) -> bool:
 
 
 def joint_goals_ok(jg: JointGoals) -> bool:
-    return _finite(jg.q) and _finite(jg.qd) and (jg.gripper is None or math.isfinite(jg.gripper))
+    return finite(jg.q) and finite(jg.qd) and (jg.gripper is None or math.isfinite(jg.gripper))

@@ -34,7 +34,8 @@ JOINT_RATE_MAX_RADPS = 50.0  # several times any hobby servo's no-load speed
 BATTERY_MAX_V = 60.0
 
 
-def _finite(v) -> bool:
+def finite(v) -> bool:
+    """Every value finite (inputs here, outputs in guard.py)."""
     # every input of every tick passes here: the sum first (x - x is 0.0 for a finite sum and
     # NaN if any value is NaN or infinite), one by one only when it is not finite (or overflows)
     s = sum(v)
@@ -42,7 +43,7 @@ def _finite(v) -> bool:
 
 
 def _vec(name: str, v, limit: float, unit: str) -> str | None:
-    if len(v) != 3 or not _finite(v):
+    if len(v) != 3 or not finite(v):
         return f"{name} {list(v)} is not three finite numbers"
     x, y, z = v
     if abs(x) > limit or abs(y) > limit or abs(z) > limit:
@@ -51,7 +52,7 @@ def _vec(name: str, v, limit: float, unit: str) -> str | None:
 
 
 def _quat(name: str, q) -> str | None:
-    if len(q) != 4 or not _finite(q):
+    if len(q) != 4 or not finite(q):
         return f"{name} {list(q)} is not four finite numbers"
     w, x, y, z = q
     n = math.sqrt(w * w + x * x + y * y + z * z)
@@ -124,7 +125,7 @@ def problem(msg: InputMsg) -> str | None:
         n = len(msg.q)
         if len(msg.qd) != n or len(msg.fresh) != n:
             return f"{n} angles, {len(msg.qd)} rates, {len(msg.fresh)} fresh flags"
-        if not (_finite(msg.q) and _finite(msg.qd)):
+        if not (finite(msg.q) and finite(msg.qd)):
             return f"non-finite joint reading q={list(msg.q)} qd={list(msg.qd)}"
         if any(abs(q) > JOINT_MAX_RAD for q in msg.q) or any(
                 abs(qd) > JOINT_RATE_MAX_RADPS for qd in msg.qd):

@@ -91,6 +91,8 @@ class Pipeline:
         self._mocap: list[MocapPose] = []
         self.mhe_failures = 0
         self._adopted_std = math.inf  # the inclination std of the surface adopted last
+        # surfaces the companion is not told the inclination of (asked every tick on a surface)
+        self._unknown_incl = frozenset(s.name for s in cfg.surfaces if not s.inclination_known)
         self.tick = 0
         self.last_t_ns: int | None = None
         self.last_imu: ImuSample | None = None
@@ -372,10 +374,9 @@ class Pipeline:
         mode = self.modes.mode
         if surf is None or not sol.converged or self._known_inclination(surf.name):
             return
-        if mode == modes.CONTACT:
-            pass
-        elif mode != modes.TERRESTRIAL or sol.inclination_std_rad >= self._adopted_std or not (
-                math.isfinite(sol.plane_span_m) or self._adopted_std == math.inf):
+        better_rolling = (mode == modes.TERRESTRIAL and sol.inclination_std_rad < self._adopted_std
+                          and (math.isfinite(sol.plane_span_m) or self._adopted_std == math.inf))
+        if mode != modes.CONTACT and not better_rolling:
             return
         self._adopted_std = sol.inclination_std_rad
         n = sol.normal_w
@@ -392,7 +393,7 @@ class Pipeline:
             self.mission.priors[surf.name]
 
     def _known_inclination(self, name: str) -> bool:
-        return next((s.inclination_known for s in self.cfg.surfaces if s.name == name), True)
+        return name not in self._unknown_incl
 
     def _mhe_debug(self) -> tuple[float, float, float]:
         """(inclination_est_rad, inclination_conf, contact_force_est_n): NaN without a

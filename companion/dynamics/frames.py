@@ -75,6 +75,19 @@ def qexp(rx: float, ry: float, rz: float) -> Quat:
     return (math.cos(0.5 * a), rx * s, ry * s, rz * s)
 
 
+def qmul_exp(q: Quat, rx: float, ry: float, rz: float) -> Quat:
+    """qnormalize(qmul(q, qexp(rx, ry, rz))) in one call, the same arithmetic (the EKF's
+    attitude step, several times a tick)."""
+    qw, qx, qy, qz = q
+    ew, ex, ey, ez = qexp(rx, ry, rz)
+    rw = qw * ew - qx * ex - qy * ey - qz * ez
+    rx_ = qw * ex + qx * ew + qy * ez - qz * ey
+    ry_ = qw * ey - qx * ez + qy * ew + qz * ex
+    rz_ = qw * ez + qx * ey - qy * ex + qz * ew
+    n = math.sqrt(rw * rw + rx_ * rx_ + ry_ * ry_ + rz_ * rz_)
+    return (rw / n, rx_ / n, ry_ / n, rz_ / n)
+
+
 def qlog(q: Quat) -> Vec3:
     """Rotation vector of q, the short way round (|angle| <= pi)."""
     w, x, y, z = qcanonical(q)

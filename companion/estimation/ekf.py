@@ -26,9 +26,9 @@ from companion.config.params import EkfConfig
 from companion.dynamics.frames import (
     qcanonical,
     qconj,
-    qexp,
     qlog,
     qmul,
+    qmul_exp,
     qnorm,
     qnormalize,
     qrotate,
@@ -52,7 +52,7 @@ try:
         singular matrix into LinAlgError; the innovation covariance H P Hᵀ + R cannot be
         singular (R is positive definite, P is a covariance, its inputs are finite)."""
         return _umath_linalg.inv(a, signature="d->d")
-except ImportError:  # pragma: no cover -- a numpy without the private module
+except ImportError:  # pragma: no cover -- a numpy that moved it: the public call, same bits
     _inv = np.linalg.inv
 
 
@@ -162,14 +162,7 @@ class ErrorStateKF(ExtendedKalmanFilter):
         n[3] = vx + awx * dt
         n[4] = vy + awy * dt
         n[5] = vz + awz * dt
-        # n[6:10] = qnormalize(qmul(q, qexp(w dt))), inlined with the same arithmetic
-        ew, ex, ey, ez = qexp(wx, wy, wz)
-        rw = qw * ew - qx * ex - qy * ey - qz * ez
-        rx = qw * ex + qx * ew + qy * ez - qz * ey
-        ry = qw * ey - qx * ez + qy * ew + qz * ex
-        rz = qw * ez + qx * ey - qy * ex + qz * ew
-        nq = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-        n[6:10] = (rw / nq, rx / nq, ry / nq, rz / nq)
+        n[6:10] = qmul_exp((qw, qx, qy, qz), wx, wy, wz)
         # F = I + Fc dt: dv/dθ = -R[a]x dt, dv/db_a = -R dt, dθ/dθ = I - [ω dt]x, dθ/db_g = -I dt
         self._Fv[_F_IDX] = (
             dt, dt, dt,
@@ -397,13 +390,10 @@ class Ekf:
             j = i + 1
             nxt = hist[j]
             hist.insert(j, _Snap(t_m, tuple(kf.nom), kf.P, nxt.gyro, nxt.accel, nxt.period_ns))
-        prev_ns = hist[j].stamp_ns
-        for k in range(j + 1, len(hist)):  # replay the newer IMU samples (_predict, inlined)
+        for k in range(j + 1, len(hist)):  # replay the newer IMU samples
             s = hist[k]
-            dt_ns = s.stamp_ns - prev_ns
-            kf.predict((s.gyro, s.accel, dt_ns * 1e-9, max(s.period_ns, dt_ns) * 1e-9))
+            self._predict(s.gyro, s.accel, s.stamp_ns - hist[k - 1].stamp_ns, s.period_ns)
             s.nom, s.P = tuple(kf.nom), kf.P
-            prev_ns = s.stamp_ns
         return True
 
     # ------------------------------------------------------------------ outputs
@@ -440,14 +430,8 @@ class Ekf:
         h = 0.5 * dt * dt
         p = (px + vx * dt + awx * h, py + vy * dt + awy * h, pz + vz * dt + awz * h)
         v = (vx + awx * dt, vy + awy * dt, vz + awz * dt)
-        if dt > 0.0:  # qnormalize(qmul(q, qexp(w dt))), the product written out
-            ew, ex, ey, ez = qexp(wx * dt, wy * dt, wz * dt)
-            rw = qw * ew - qx * ex - qy * ey - qz * ez
-            rx = qw * ex + qx * ew + qy * ez - qz * ey
-            ry = qw * ey - qx * ez + qy * ew + qz * ex
-            rz = qw * ez + qx * ey - qy * ex + qz * ew
-            nq = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-            q = (rw / nq, rx / nq, ry / nq, rz / nq)
+        if dt > 0.0:
+            q = qmul_exp(q, wx * dt, wy * dt, wz * dt)
         imu_fresh = t_ns - self._t_ns <= self._max_extrap_ns
         age = (t_ns - self._last_accept_ns) * 1e-9 if self._last_accept_ns is not None else math.inf
         pos_std = self.pos_std_m()
@@ -493,11 +477,10 @@ class Ekf:
         self.kf.predict(u=(gyro, accel, dt, max(period_ns, dt_ns) * 1e-9))  # P symmetrised
 
     def _step(self, t: int, g, a, period: int) -> None:
-        dt_ns = t - self._t_ns
-        kf = self.kf
-        kf.predict((g, a, dt_ns * 1e-9, max(period, dt_ns) * 1e-9))  # _predict, inlined
+        self._predict(g, a, t - self._t_ns, period)
         self._t_ns = t
         hist = self._hist
+        kf = self.kf
         hist.append(_Snap(t, tuple(kf.nom), kf.P, g, a, period))
         horizon = t - self._hist_ns
         while len(hist) > 2 and hist[1].stamp_ns <= horizon:
@@ -527,7 +510,7 @@ class Ekf:
         n = self.kf.nom
         for i in range(6):
             n[i] += dx[i]
-        n[6:10] = qnormalize(qmul((n[6], n[7], n[8], n[9]), qexp(dx[6], dx[7], dx[8])))
+        n[6:10] = qmul_exp((n[6], n[7], n[8], n[9]), dx[6], dx[7], dx[8])
         for i in range(6):
             n[10 + i] += dx[9 + i]
         # The reset Jacobian I - [δθ/2]x is skipped: δθ is ~1e-3 rad, its effect ~1e-6 relative.

@@ -175,7 +175,7 @@ class Service:
                     log.warning("%s", text)
                 self._event(kind, text)
                 if self.ground is not None:
-                    self.ground.report_error(self.clock.now_ns(), "servo", text)
+                    self.ground.report_error(t, "servo", text)
 
     def _log_failed(self, error: str) -> None:
         """The log stopped (the writer's thread calls this): say so where it can still be
