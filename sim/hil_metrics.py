@@ -36,40 +36,6 @@ def hil_track_error(log_path: str | Path, truth_path: str | Path, from_s: float)
             "ticks_scored": int(scored.sum()), "sim_skipped_steps": int(truth["skipped_steps"])}
 
 
-def hil_tip_error(log_path: str | Path, truth_path: str | Path, n_w) -> dict:
-    """The drawing's error at the pen, as the lockstep metric (`sim.metrics.tip_errors`): on
-    the logged drawing ticks (a tip reference, aerial or terrestrial), the in-plane distance
-    from the true tip (`sim serve --truth`) to the reference polyline within 250 ticks."""
-    t, ref = [], []
-    for _topic, _t, msg in read_log(Path(log_path), topics={"/out/control"}):
-        if msg.mode in ("aerial", "terrestrial") and np.isfinite(msg.tip_ref_w[0]):
-            t.append(msg.header.stamp_ns)
-            ref.append(msg.tip_ref_w)
-    if not t:
-        return {}
-    truth = np.load(truth_path)
-    t = np.asarray(t, dtype=np.int64)
-    n = np.asarray(n_w, dtype=float) / np.linalg.norm(n_w)
-    P = np.eye(3) - np.outer(n, n)
-    ref = np.asarray(ref) @ P
-    tip = np.column_stack([np.interp(t, truth["t_ns"], truth["tip_w"][:, i])
-                           for i in range(3)]) @ P
-    errs = []
-    for j in range(len(t)):
-        lo, hi = max(0, j - 250), min(len(t), j + 250)
-        a, b = ref[lo:hi - 1], ref[lo + 1:hi]
-        if len(a) == 0:
-            errs.append(float(np.linalg.norm(tip[j] - ref[j])))
-            continue
-        d = b - a
-        u = np.clip(np.einsum("ij,ij->i", tip[j] - a, d)
-                    / np.maximum(np.einsum("ij,ij->i", d, d), 1e-18), 0.0, 1.0)
-        errs.append(float(np.min(np.linalg.norm(a + u[:, None] * d - tip[j], axis=1))))
-    e = np.asarray(errs)
-    return {"tip_error_avg_m": float(e.mean()), "tip_error_max_m": float(e.max()),
-            "drawing_ticks": len(e)}
-
-
 def skip_unless_real_time(truth_path: str | Path, max_skipped_frac: float = 0.01) -> None:
     """A dry run means something only if the simulator kept real time: on a starved host it
     skips physics steps (the plant jumps, the IMU stream has holes) and the companion flies a
