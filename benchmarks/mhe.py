@@ -13,6 +13,12 @@ samples). Times are wall clock per solve including the Python glue, on a shared 
 JSON carries the load average, and cpu_* the thread CPU time of the same solves (incl. the
 estimator's post-processing). incl_err_deg: RMS error of the inclination from 0.5 s after contact.
 Goals: p99 < 1 ms at N = 20, < 3 ms at N = 50, >= 10x faster than ipopt.
+
+The default form answers a solve from the unconstrained window (smoother.py) when that satisfies
+the constraints and runs qrqp otherwise: qp_frac_* is the share of solves that needed qrqp.
+While rolling pressed on the surface none do; loss_* repeat the QP form on the same roll ending
+in a contact loss halfway (the cone then holds the force at its apex, the QP runs; loss_qp_*
+are the times of those solves alone).
 """
 
 from __future__ import annotations
@@ -58,7 +64,11 @@ def measure(st, cfg: MheConfig, every: int = 1) -> dict:
     cpu = mhe.cpu_ms[first:]
     inc = np.array([s.inclination_rad for s in sols])
     err = np.degrees(inc[t >= 0.5] - st.gamma_rad)
+    qp = [s.iterations > 0 for s in solved]  # 0: the unconstrained window answered
+    qp_ms = [m for m, q in zip(ms, qp, strict=True) if q]
     return {"p50": pct(ms, 50), "p99": pct(ms, 99), "max": float(np.max(ms)),
+            "qp_frac": float(np.mean(qp)), "qp_p50": pct(qp_ms, 50) if qp_ms else None,
+            "qp_p99": pct(qp_ms, 99) if qp_ms else None,
             "cpu_p50": pct(cpu, 50), "cpu_p99": pct(cpu, 99),
             "incl_rms": float(np.sqrt(np.mean(err ** 2))),
             "incl_max": float(np.max(np.abs(err))),
@@ -76,6 +86,10 @@ def main() -> None:
     q20 = measure(st, MheConfig(horizon=20))
     q50 = measure(st, MheConfig(horizon=50))
     ip20 = measure(st, MheConfig(horizon=20, solver="nlp"), every=4)
+    # the same roll ending in a contact loss: the cone binds and the QP has to run
+    sl = make_stream(60.0, seed=a.seed, t_approach=1.0, t_roll=a.seconds, t_loss=a.seconds / 2)
+    l20 = measure(sl, MheConfig(horizon=20))
+    l50 = measure(sl, MheConfig(horizon=50))
     out = {
         "p50_ms_n20": q20["p50"], "p99_ms_n20": q20["p99"], "max_ms_n20": q20["max"],
         "p50_ms_n50": q50["p50"], "p99_ms_n50": q50["p99"], "max_ms_n50": q50["max"],
@@ -94,6 +108,14 @@ def main() -> None:
         "solves_n20": q20["solves"], "solves_n50": q50["solves"],
         "ipopt_solves_n20": ip20["solves"],
         "goal_p99_ms_n20": 1.0, "goal_p99_ms_n50": 3.0, "goal_speedup": 10.0,
+        "qp_frac_n20": q20["qp_frac"], "qp_frac_n50": q50["qp_frac"],
+        "loss_p50_ms_n20": l20["p50"], "loss_p99_ms_n20": l20["p99"],
+        "loss_p50_ms_n50": l50["p50"], "loss_p99_ms_n50": l50["p99"],
+        "loss_cpu_p99_ms_n20": l20["cpu_p99"], "loss_cpu_p99_ms_n50": l50["cpu_p99"],
+        "loss_qp_frac_n20": l20["qp_frac"], "loss_qp_frac_n50": l50["qp_frac"],
+        "loss_qp_p50_ms_n20": l20["qp_p50"], "loss_qp_p99_ms_n20": l20["qp_p99"],
+        "loss_qp_p50_ms_n50": l50["qp_p50"], "loss_qp_p99_ms_n50": l50["qp_p99"],
+        "loss_failed_n20": l20["failed"], "loss_failed_n50": l50["failed"],
         "gamma_true_deg": 60.0, "seed": a.seed,
     }
     emit(out, a.json)

@@ -206,6 +206,72 @@ def test_warm_start_does_not_change_the_answer():
         np.testing.assert_allclose(s.force_w, by_k[k].force_w, atol=1e-7)
 
 
+def _lockstep(a, b, st, every=2, at=None):
+    """Push the stream into both estimators, solve both every `every` pushes (calling at(k)
+    first at push k): per solve (k, a's solution, b's, whether a's fast path answered)."""
+    out = []
+    for k in range(len(st.t_ns)):
+        if at is not None:
+            at(k)
+        for m in (a, b):
+            m.push(int(st.t_ns[k]), tuple(st.p_w[k]), st.q_wb[k], float(st.thrust_n[k]),
+                   tuple(st.arm_force_w[k]))
+        if k % every == every - 1:
+            fast0 = a.fast_solves
+            out.append((k, a.solve(), b.solve(), a.fast_solves > fast0))
+    return out
+
+
+def test_fast_path_is_the_qp_optimum_and_hands_over_when_constraints_bind():
+    """The unconstrained window (RTS pass over the arrival filter, smoother.py) answers while it
+    satisfies the constraints, and then equals the QP's answer; after a contact loss the cone
+    binds (the filter would pull) and the QP answers, with the same result as a QP-only MHE."""
+    st = make_stream(60.0, seed=1, t_approach=0.5, t_roll=1.0, t_loss=1.0)
+    a = ContactMhe(MheConfig(), st.mass_nominal)
+    b = ContactMhe(MheConfig(fast_path=False), st.mass_nominal)
+    rows = _lockstep(a, b, st)
+    fast = [r for r in rows if r[3]]
+    handed = [r for r in rows if not r[3] and r[1].status == "ok"]
+    assert len(fast) > 100 and len(handed) > 50 and b.fast_solves == 0
+    assert a.fast_solves + a.qp_solves == len([r for r in rows if r[1].status != "warmup"])
+    both = [(sa, sb) for _, sa, sb, _ in rows if sa.ok and sb.ok]
+    assert len(both) >= len(rows) - 2  # qrqp fails now and then at the apex (warm-start path)
+    assert sum(not r[1].ok for r in rows) <= sum(not r[2].ok for r in rows)
+    for sa, sb in both:
+        assert sa.status == sb.status
+        np.testing.assert_allclose(sa.force_w, sb.force_w, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(sa.p_w, sb.p_w, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(sa.v_w, sb.v_w, rtol=0, atol=1e-9)
+    # the handed-over solves are the constrained ones: after the loss, away from the filter
+    assert all(st.t_ns[k] >= st.t_loss_ns for k, *_ in handed)
+    assert any(st.t_ns[k] >= st.t_loss_ns for k, *_ in fast)  # and it comes back
+    assert all(sa.iterations == 0 for _, sa, _, f in fast)
+    assert all(sa.iterations > 0 for _, sa, _, _ in handed)
+
+
+def test_fast_path_waits_out_a_mass_change():
+    """After set_mass the window's older steps had the filter's old mass but the QP's new one:
+    the QP answers until the window holds only new steps (then the fast path again), and the
+    answers stay the QP-only MHE's."""
+    st = make_stream(30.0, seed=2, t_approach=0.5, t_roll=0.4)
+    a = ContactMhe(MheConfig(), st.mass_nominal)
+    b = ContactMhe(MheConfig(fast_path=False), st.mass_nominal)
+    k_mass = 150
+
+    def at(k):
+        if k == k_mass:
+            a.set_mass(st.mass_nominal * 1.05)
+            b.set_mass(st.mass_nominal * 1.05)
+    rows = _lockstep(a, b, st, every=1, at=at)
+    assert all(sa.ok and sb.ok for _, sa, sb, _ in rows)
+    for k, sa, sb, f in rows:
+        np.testing.assert_allclose(sa.force_w, sb.force_w, rtol=0, atol=1e-9)
+        if k_mass <= k < k_mass + a.n - 1:  # the window still holds an old-mass step
+            assert not f
+        elif k > 2 * a.n:
+            assert f
+
+
 def test_config_is_described_and_validated():
     rows = list(describe(MheConfig))
     assert rows and all(r["desc"] for r in rows)

@@ -101,6 +101,10 @@ class MheConfig:
                                      "inclination std below which the estimate may converge")
     converged_hold_s: float = param(0.05, "s", 0.0, 5.0,
                                     "time the contact and std conditions must hold to converge")
+    fast_path: bool = param(True, "", desc="solve the unconstrained window exactly (an RTS pass "
+                            "over the arrival filter: smoother.py) and run the QP only when that "
+                            "violates a constraint (the QP is convex: otherwise it is the "
+                            "optimum); qp form only")
     max_iter: int = param(50, "", 1, 10000, "solver iteration limit")
     deadline_s: float = param(0.008, "s", 1e-4, 1.0, "worker: a solve longer than this is late")
     max_age_s: float = param(0.1, "s", 1e-3, 10.0,

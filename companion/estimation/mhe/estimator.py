@@ -61,10 +61,12 @@ from companion.estimation.mhe.model import (
     step_offset,
 )
 from companion.estimation.mhe.qp import N_CONE, NU, MheForm
+from companion.estimation.mhe.smoother import WindowFn, rts_gains
 
 Vec3 = tuple[float, float, float]
 
 _FORMS: dict[tuple, MheForm] = {}
+_WINDOWS: dict[tuple, WindowFn] = {}
 
 
 def cone_stride(cfg: MheConfig) -> int:
@@ -82,6 +84,17 @@ def _form(cfg: MheConfig, private: bool) -> MheForm:
     if key not in _FORMS:
         _FORMS[key] = MheForm(*args)
     return _FORMS[key]
+
+
+def _window_fn(cfg: MheConfig, private: bool) -> WindowFn:
+    """The unconstrained window's Function (smoother.py), shared like the form."""
+    key = (cfg.horizon, cone_stride(cfg))
+    if private or key not in _WINDOWS:
+        fn = WindowFn(cfg.horizon, np.arange(cfg.horizon, -1, -key[1])[::-1])  # qp.py's nodes
+        if private:
+            return fn
+        _WINDOWS[key] = fn
+    return _WINDOWS[key]
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,6 +168,12 @@ def _into_cone(f: np.ndarray, frame: np.ndarray, mu: float) -> tuple[np.ndarray,
 _FACETS = ((1.0, 0.0), (-0.5, 0.8660254037844386), (-0.5, -0.8660254037844386))
 
 
+def _facets(frame: np.ndarray, mu: float) -> np.ndarray:
+    """The pyramid's rows d_i (d_i.F <= 0) as qp.py builds them."""
+    n, t1, t2 = frame[0:3], frame[3:6], frame[6:9]
+    return np.array([c * t1 + s_ * t2 - mu * n for c, s_ in _FACETS])
+
+
 class ContactMhe:
     def __init__(self, cfg: MheConfig, mass_kg: float, g: float = 9.80665,
                  private_form: bool = False):
@@ -186,6 +205,10 @@ class ContactMhe:
                     ubx[o + NX + nu: o + NX + nu + NE] = k
         self.lbx, self.ubx = lbx, ubx
         self.retries = 0  # warm-started solves that failed and were repeated cold
+        self.fast_solves = 0  # solves answered by the unconstrained window (smoother.py)
+        self.qp_solves = 0  # solves that needed the QP (a constraint active, or the nlp form)
+        self._mass_total = -self.n  # nodes pushed when the mass last changed
+        self.window = _window_fn(cfg, private_form) if cfg.fast_path and not self.nlp else None
         self.projected = 0  # solves whose newest force was moved into the cone (round-off)
         self.form.set_bounds(lbx, ubx)
         self.plane = ContactPlane(cfg.mocap_pos_std_m, cfg.axle_std_rad, cfg.geom_floor_rad,
@@ -215,7 +238,10 @@ class ContactMhe:
 
     def set_mass(self, mass_kg: float) -> None:
         """From the next node on (a payload grasped); the window's older steps then use the new
-        mass in the force's coefficient for at most N steps."""
+        mass in the force's coefficient for at most N steps (so for those the filter is not the
+        QP's model: no unconstrained shortcut until the window holds only new steps)."""
+        if float(mass_kg) != self.mass:
+            self._mass_total = self.buf.total
         self.mass = float(mass_kg)
 
     def set_cone_normal(self, normal_w: Vec3 | None) -> None:
@@ -278,6 +304,7 @@ class ContactMhe:
             a, g = step_matrices(dt, self.mass, self._la(prev), self.cfg.force_rw_n_per_sqrt_s)
             xb = a @ b.xhat[i - 1] + step_offset(dt, prev[C_B: C_B + 3])
             pb = a @ b.phat[i - 1] @ a.T + g @ g.T
+            b.gain[i - 1], b.gnoise[i - 1] = rts_gains(b.phat[i - 1], a, g, pb)
         b.xbar[i], b.pbar[i] = xb, pb
         hv = row[C_HV] > 0.5
         m = 6 if hv else 3
@@ -327,6 +354,21 @@ class ContactMhe:
             return b.xhat[i_end], True, "warmup", 0, False
         w = b.rows[b.n - n - 1: b.n]
         i0 = b.n - n - 1
+        cone = self._cone
+        cone_on = self.cfg.friction_cone and cone is not None
+        win = self.window
+        if win is not None and b.total - self._mass_total >= n:  # else not the QP's model
+            if cone_on:
+                win.facets[:] = _facets(cone, self.cfg.mu_cone).ravel()
+            big_f, big_e, cone_out = win(b.xhat[i0: b.n], b.xbar[i0: b.n],
+                                         b.gain[i0: b.n - 1], b.gnoise[i0: b.n - 1])
+            k = self.cfg.noise_bound_sigma
+            if (big_f <= self.cfg.force_bound_n and (k <= 0.0 or big_e <= k)
+                    and (not cone_on or cone_out <= 0.0)):  # no tolerance: on a tie, the QP
+                self.fast_solves += 1
+                self._warm = None  # no constraint active: the QP's duals would all be zero
+                return win.x_end.copy(), True, "ok", 0, True
+        self.qp_solves += 1
         dts = np.diff(w[:, C_T])
         if self.nlp:
             bk = w[:-1, C_B: C_B + 3] - (M2MM / self.mass) * w[:-1, C_U1: C_U1 + 1] * w[:-1,
@@ -334,14 +376,12 @@ class ContactMhe:
             steps = np.column_stack((dts, bk, w[:-1, C_U1], w[:-1, C_R: C_R + 9]))
         else:
             steps = np.column_stack((dts, w[:-1, C_B: C_B + 12]))
-        cone = self._cone
         frame = cone if cone is not None else np.array([0, 0, 1, 1, 0, 0, 0, 1, 0.0])
         glob = np.concatenate((b.xbar[i0], np.linalg.inv(b.pbar[i0]).ravel(), frame,
                                (self.cfg.mu_cone, self.cfg.force_rw_n_per_sqrt_s, self.s_p,
                                 self.s_v, self.mass, self.cfg.accel_std_mps2)))
         pvec = np.concatenate((w[:, C_YP: C_HV + 1].ravel(), steps.ravel(), glob))
         z0, lx0, lg0 = self._warm_start(w, i0)
-        cone_on = self.cfg.friction_cone and cone is not None
         z, lx, lg, ok, status, iters = form.solve(pvec, cone_on, z0, lx0, lg0)
         if not ok and lx0 is not None:  # qrqp can stall from a stale active set: once cold
             self.retries += 1

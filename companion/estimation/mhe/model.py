@@ -89,6 +89,10 @@ class NodeBuffer:
         self.pbar = np.zeros((self.cap, NX, NX))
         self.xhat = np.zeros((self.cap, NX))  # filter posterior
         self.phat = np.zeros((self.cap, NX, NX))
+        # RTS gains of the step from the node to the next (smoother.py), set when the next is
+        # pushed: C (state) and M (whitened process noise)
+        self.gain = np.zeros((self.cap, NX, NX))
+        self.gnoise = np.zeros((self.cap, NE, NX))
         self.n = 0  # rows in use
         self.total = 0  # nodes ever pushed (for warm-start shifts)
 
@@ -96,7 +100,8 @@ class NodeBuffer:
         """Index of the row the next node goes to (compacting first when full)."""
         if self.n == self.cap:
             k, n = self.keep, self.n
-            for arr in (self.rows, self.xbar, self.pbar, self.xhat, self.phat):
+            for arr in (self.rows, self.xbar, self.pbar, self.xhat, self.phat, self.gain,
+                        self.gnoise):
                 arr[:k] = arr[n - k: n]
             self.n = k
         return self.n
