@@ -33,28 +33,15 @@ from companion.dynamics.frames import (
     qnormalize,
     qrotate,
 )
+from companion.estimation import ekf_kernels as kernels
 from companion.msgs import Header, ImuSample, MocapPose, StateEstimate
 
 # error-state layout
 _P, _V, _TH, _BG, _BA = 0, 3, 6, 9, 12
 # nominal layout: p 0:3, v 3:6, q 6:10, b_g 10:13, b_a 13:16
 _NOM = 16
-_MEAS_IDX = (0, 1, 2, 6, 7, 8)  # error-state components the mocap pose observes
-_MEAS_COLS = np.array(_MEAS_IDX, dtype=np.intp)
+_MEAS_IDX = kernels.MEAS_IDX  # error-state components the mocap pose observes
 _MEAS_ENUM = tuple(enumerate(_MEAS_IDX))
-
-try:
-    from numpy.linalg import _umath_linalg
-
-    def _inv(a: np.ndarray) -> np.ndarray:
-        """`np.linalg.inv`'s own LAPACK kernel without the `errstate` context it enters per call
-        (over half its cost for a 6x6): the same result, bit for bit. That context only turns a
-        singular matrix into LinAlgError; the innovation covariance H P Hᵀ + R cannot be
-        singular (R is positive definite, P is a covariance, its inputs are finite)."""
-        return _umath_linalg.inv(a, signature="d->d")
-except ImportError:  # pragma: no cover -- a numpy that moved it: the public call, same bits
-    _inv = np.linalg.inv
-
 
 # An IMU gap this long is a stall: one sample integrated across it would cost more than a restart
 # from the next mocap pose (0.2 s at 1 m/s^2 of unmodelled acceleration: 2 cm, 0.2 m/s). Shorter
@@ -66,12 +53,6 @@ def _flat(rows_cols: list[tuple[int, int]]) -> np.ndarray:
     return np.array([r * 15 + c for r, c in rows_cols], dtype=np.intp)
 
 
-# Entries of F = I + Fc dt that change every step, in the order `predict_x` writes them.
-_F_IDX = _flat([(0, 3), (1, 4), (2, 5)]
-               + [(3 + i, 6 + j) for i in range(3) for j in range(3)]
-               + [(3 + i, 12 + j) for i in range(3) for j in range(3)]
-               + [(6, 7), (6, 8), (7, 6), (7, 8), (8, 6), (8, 7)]
-               + [(6, 9), (7, 10), (8, 11)])
 # Entries of Q (diagonal blocks plus the p-v cross term of the accel noise).
 _Q_IDX = _flat([(i, i) for i in range(15)] + [(i, i + 3) for i in range(3)]
                + [(i + 3, i) for i in range(3)])
@@ -117,11 +98,9 @@ class ErrorStateKF(ExtendedKalmanFilter):
 
     def __init__(self, cfg: EkfConfig, gravity_mps2: float):
         super().__init__(dim_x=15, dim_z=6)
-        self.nom: list[float] = [0.0] * _NOM
-        self.nom[6] = 1.0
+        # a tuple of floats, replaced by every step (snapshots keep it without a copy)
+        self.nom: tuple[float, ...] = (0.0,) * 6 + (1.0,) + (0.0,) * 9
         self.g = float(gravity_mps2)
-        self._Fv = self.F.reshape(-1)  # a view: F is written in place, never replaced
-        self._FT = self.F.T  # also a view
         self._qa = cfg.accel_noise ** 2
         self._qg = cfg.gyro_noise ** 2
         self._qbg = cfg.gyro_bias_rw ** 2
@@ -137,46 +116,14 @@ class ErrorStateKF(ExtendedKalmanFilter):
             self.H[row, col] = 1.0
 
     def predict_x(self, u=0) -> None:
-        (gx, gy, gz), (fx, fy, fz), dt, period = u
-        n = self.nom
-        px, py, pz, vx, vy, vz, qw, qx, qy, qz, bgx, bgy, bgz, bax, bay, baz = n
-        wx, wy, wz = (gx - bgx) * dt, (gy - bgy) * dt, (gz - bgz) * dt  # rotation increment
-        ax, ay, az = fx - bax, fy - bay, fz - baz
-        # R(q), as `rotmat` writes it (inlined: this runs for every IMU sample and replay)
-        r00 = 1 - 2 * (qy * qy + qz * qz)
-        r01 = 2 * (qx * qy - qw * qz)
-        r02 = 2 * (qx * qz + qw * qy)
-        r10 = 2 * (qx * qy + qw * qz)
-        r11 = 1 - 2 * (qx * qx + qz * qz)
-        r12 = 2 * (qy * qz - qw * qx)
-        r20 = 2 * (qx * qz - qw * qy)
-        r21 = 2 * (qy * qz + qw * qx)
-        r22 = 1 - 2 * (qx * qx + qy * qy)
-        awx = r00 * ax + r01 * ay + r02 * az
-        awy = r10 * ax + r11 * ay + r12 * az
-        awz = r20 * ax + r21 * ay + r22 * az - self.g
-        h = 0.5 * dt * dt
-        n[0] = px + vx * dt + awx * h
-        n[1] = py + vy * dt + awy * h
-        n[2] = pz + vz * dt + awz * h
-        n[3] = vx + awx * dt
-        n[4] = vy + awy * dt
-        n[5] = vz + awz * dt
-        n[6:10] = qmul_exp((qw, qx, qy, qz), wx, wy, wz)
-        # F = I + Fc dt: dv/dθ = -R[a]x dt, dv/db_a = -R dt, dθ/dθ = I - [ω dt]x, dθ/db_g = -I dt
-        self._Fv[_F_IDX] = (
-            dt, dt, dt,
-            (r02 * ay - r01 * az) * dt, (r00 * az - r02 * ax) * dt, (r01 * ax - r00 * ay) * dt,
-            (r12 * ay - r11 * az) * dt, (r10 * az - r12 * ax) * dt, (r11 * ax - r10 * ay) * dt,
-            (r22 * ay - r21 * az) * dt, (r20 * az - r22 * ax) * dt, (r21 * ax - r20 * ay) * dt,
-            -r00 * dt, -r01 * dt, -r02 * dt, -r10 * dt, -r11 * dt, -r12 * dt,
-            -r20 * dt, -r21 * dt, -r22 * dt,
-            wz, -wy, -wz, wx, wy, -wx,
-            -dt, -dt, -dt)
+        """filterpy's hook: the nominal strapdown step, and F (`ekf_kernels.strapdown`)."""
+        gyro, accel, dt, period = u
+        self.nom = kernels.strapdown(self.nom, gyro, accel, dt, self.g, self.F)
+        self.Q = self._q(dt, period)
+
+    def _q(self, dt: float, period: float) -> np.ndarray:
         Q = self._Q_cache.get((dt, period))
-        if Q is None:
-            Q = self._build_q(dt, period)
-        self.Q = Q
+        return self._build_q(dt, period) if Q is None else Q
 
     def _build_q(self, dt: float, period: float) -> np.ndarray:
         # The per-sample noise σ of one IMU sample is spread over its interval as a density
@@ -197,18 +144,15 @@ class ErrorStateKF(ExtendedKalmanFilter):
         return Q
 
     def predict(self, u=0) -> None:
-        """filterpy's `predict` (P = F P Fᵀ + Q after `predict_x`) with the symmetrisation
-        folded in, and without its two defensive copies of x and P per call: P is never
-        mutated in place here, so the prior is the new P itself. `ndarray.dot` rather than `@`:
-        the same BLAS product, bit for bit, for half the call overhead on a 15x15."""
-        self.predict_x(u)
-        P = self.F.dot(self.P).dot(self._FT)  # filterpy's dot(F, P).dot(F.T)
-        P += self.Q
-        P = P + P.T  # (P + Pᵀ) / 2, halved in place: one temporary fewer
-        P *= 0.5
-        self.P = P
+        """filterpy's `predict` (`predict_x`, then P = F P Fᵀ + Q) in one compiled call, P
+        symmetric (see ekf_kernels), without its two defensive copies of x and P per call: P
+        is never mutated in place here, so the prior is the new P itself."""
+        gyro, accel, dt, period = u
+        Q = self.Q = self._q(dt, period)
+        self.nom, self.P = kernels.predict(self.nom, self.P, Q, self.F, gyro, accel, dt,
+                                           self.g)
         self.x_prior = self.x
-        self.P_prior = P
+        self.P_prior = self.P
 
     def update(self, z, HJacobian, Hx, R=None, args=(), hx_args=(), residual=np.subtract):
         """filterpy's `update` (same algebra, Joseph form, same attributes), with one change: the
@@ -230,27 +174,13 @@ class ErrorStateKF(ExtendedKalmanFilter):
         self.x_post = self.x.copy()
         self.P_post = self.P.copy()
 
-    def update_pose(self, y: list[float]) -> list[float]:
+    def update_pose(self, y) -> list[float]:
         """`update` for the pose measurement (H selects `_MEAS_IDX`, R diagonal) with the
         error state at zero, as the multiplicative EKF keeps it between updates: the same
-        algebra and Joseph form, with the products by H and R written as column selections
-        and scalings (exact: H and R only hold ones, zeros and a diagonal), and no bookkeeping
-        copies. Returns the error-state correction K y as a list; x stays zero. Products by
-        `ndarray.dot`, as in `predict`."""
-        P = self.P
-        PHT = P.take(_MEAS_COLS, 1)  # P Hᵀ
-        S = PHT.take(_MEAS_COLS, 0)
-        S += self.R  # H P Hᵀ + R
-        self.S = S
-        self.SI = SI = _inv(S)
-        self.K = K = PHT.dot(SI)
-        I_KH = self._I - K.dot(self.H)
-        P = I_KH.dot(P).dot(I_KH.T)
-        P += (K * self._R_diag).dot(K.T)  # K R Kᵀ
-        P = P + P.T  # symmetrised, as after every step
-        P *= 0.5
-        self.P = P
-        return K.dot(y).tolist()
+        algebra and Joseph form, compiled (`ekf_kernels.update_pose`), P symmetric, no
+        bookkeeping copies. Returns the error-state correction K y as a list; x stays zero."""
+        dx, self.P = kernels.update_pose(self.P, self._R_diag, tuple(y))
+        return dx.tolist()
 
     def symmetrize(self) -> None:
         P = self.P
@@ -365,7 +295,7 @@ class Ekf:
             return False
         kf = self.kf
         base = hist[i]
-        kf.nom = list(base.nom)
+        kf.nom = base.nom
         kf.P = base.P
         if t_m > base.stamp_ns:
             # the fraction of the next IMU interval up to the pose's stamp
@@ -380,20 +310,20 @@ class Ekf:
             accepted = True
         if not accepted:
             last = hist[-1]
-            kf.nom, kf.P = list(last.nom), last.P
+            kf.nom, kf.P = last.nom, last.P
             return False
         self._last_fused_ns = self._last_accept_ns = stamp
         if t_m == base.stamp_ns:
             j = i
-            base.nom, base.P = tuple(kf.nom), kf.P
+            base.nom, base.P = kf.nom, kf.P
         else:
             j = i + 1
             nxt = hist[j]
-            hist.insert(j, _Snap(t_m, tuple(kf.nom), kf.P, nxt.gyro, nxt.accel, nxt.period_ns))
+            hist.insert(j, _Snap(t_m, kf.nom, kf.P, nxt.gyro, nxt.accel, nxt.period_ns))
         for k in range(j + 1, len(hist)):  # replay the newer IMU samples
             s = hist[k]
             self._predict(s.gyro, s.accel, s.stamp_ns - hist[k - 1].stamp_ns, s.period_ns)
-            s.nom, s.P = tuple(kf.nom), kf.P
+            s.nom, s.P = kf.nom, kf.P
         return True
 
     # ------------------------------------------------------------------ outputs
@@ -458,7 +388,7 @@ class Ekf:
 
     def _initialise(self, t_m: int, p_m, q_m) -> None:
         kf = self.kf
-        kf.nom = [*p_m, 0.0, 0.0, 0.0, *q_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        kf.nom = (*p_m, 0.0, 0.0, 0.0, *q_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         kf.P = self._P0.copy()
         kf.x[:] = 0.0
         self._initialised = True
@@ -466,7 +396,7 @@ class Ekf:
         self._last_fused_ns = self._last_accept_ns = t_m
         self.counters.accepted += 1
         g, a, period = self._gyro, self._accel, self._period_ns
-        self._hist = [_Snap(t_m, tuple(kf.nom), kf.P, g, a, period)]
+        self._hist = [_Snap(t_m, kf.nom, kf.P, g, a, period)]
         for t, g, a, period in self._pre_init:  # IMU samples taken after the pose
             if t > t_m:
                 self._step(t, g, a, period)
@@ -481,7 +411,7 @@ class Ekf:
         self._t_ns = t
         hist = self._hist
         kf = self.kf
-        hist.append(_Snap(t, tuple(kf.nom), kf.P, g, a, period))
+        hist.append(_Snap(t, kf.nom, kf.P, g, a, period))
         horizon = t - self._hist_ns
         while len(hist) > 2 and hist[1].stamp_ns <= horizon:
             del hist[0]
@@ -508,11 +438,10 @@ class Ekf:
     def _inject(self, dx: list[float]) -> None:
         """Move the error-state correction into the nominal state (the error stays zero)."""
         n = self.kf.nom
-        for i in range(6):
-            n[i] += dx[i]
-        n[6:10] = qmul_exp((n[6], n[7], n[8], n[9]), dx[6], dx[7], dx[8])
-        for i in range(6):
-            n[10 + i] += dx[9 + i]
+        self.kf.nom = (n[0] + dx[0], n[1] + dx[1], n[2] + dx[2], n[3] + dx[3], n[4] + dx[4],
+                       n[5] + dx[5], *qmul_exp((n[6], n[7], n[8], n[9]), dx[6], dx[7], dx[8]),
+                       n[10] + dx[9], n[11] + dx[10], n[12] + dx[11], n[13] + dx[12],
+                       n[14] + dx[13], n[15] + dx[14])
         # The reset Jacobian I - [δθ/2]x is skipped: δθ is ~1e-3 rad, its effect ~1e-6 relative.
 
     def imu_stale(self, t_ns: int) -> bool:
@@ -528,7 +457,7 @@ class Ekf:
         mocap has pulled it back in."""
         self.counters.imu_stalls += 1
         kf = self.kf
-        kf.nom[3:6] = [0.0, 0.0, 0.0]
+        kf.nom = kf.nom[:3] + (0.0, 0.0, 0.0) + kf.nom[6:]
         P = kf.P.copy()
         for i in range(9):  # position, velocity, attitude: decorrelated and wide
             P[i, :] = 0.0
@@ -540,13 +469,12 @@ class Ekf:
         kf.P = P
         self._t_ns = t
         self._held = None
-        self._hist = [_Snap(t, tuple(kf.nom), kf.P, g, a, period)]
+        self._hist = [_Snap(t, kf.nom, kf.P, g, a, period)]
 
     def _reset_pose(self, p_m, q_m) -> None:
         """Take position and attitude from the pose; decorrelate them from the rest."""
         kf = self.kf
-        kf.nom[0:3] = p_m
-        kf.nom[6:10] = q_m
+        kf.nom = (*p_m, *kf.nom[3:6], *q_m, *kf.nom[10:])
         P = kf.P.copy()
         for i in _MEAS_IDX:
             P[i, :] = 0.0

@@ -91,22 +91,13 @@ def _nonfinite_text(x: float) -> str:
     return NAN_TEXT if x != x else (POS_INF_TEXT if x > 0 else NEG_INF_TEXT)
 
 
-def _fin_floats(t: tuple) -> Any:
-    """A tuple of floats as is when all are finite (their sum is then finite too, but for an
-    overflow, which only costs the slow branch), else as a list with non-finite ones spelt."""
-    s = sum(t)
-    if s - s == 0.0:
-        return t
-    return [x if x - x == 0.0 else _nonfinite_text(x) for x in t]
-
-
 def _plainer(cls: type) -> Callable[[Any], Any]:
     """A generated `_plain` for one message type: a dict of its fields in order (orjson writes
     nested messages without floats and the tuples itself) with non-finite floats spelt out,
     the finiteness tests inlined; about 4x faster than the generic walk. Fields of a type it
     does not know take `_plain`."""
     hints = typing.get_type_hints(cls)
-    env: dict[str, Any] = {"_nf": _nonfinite_text, "_fix": _fin_floats, "_plain": _plain}
+    env: dict[str, Any] = {"_nf": _nonfinite_text, "_NAN": NAN_TEXT, "_plain": _plain}
     items = []
     for f in dataclasses.fields(cls):
         hint = hints[f.name]
@@ -116,10 +107,12 @@ def _plainer(cls: type) -> Callable[[Any], Any]:
         v = f"m.{f.name}"
         if h is float:
             # x - x is 0.0 for a finite float (or an int) and NaN for NaN/inf
-            expr = f"(x if (x := {v}) - x == 0.0 else _nf(x))"
+            # (NaN, the common non-finite value of an unused field, spelt inline: no call)
+            expr = f"(x if (x := {v}) - x == 0.0 else (_NAN if x != x else _nf(x)))"
         elif h is not None and _float_tuple_hint(h):
             # all finite if their sum is (an overflow only costs the slower branch)
-            expr = f"(x if (s := sum(x := {v})) - s == 0.0 else _fix(x))"
+            expr = (f"(x if (s := sum(x := {v})) - s == 0.0 else "
+                    f"[y if y - y == 0.0 else (_NAN if y != y else _nf(y)) for y in x])")
         elif h is not None and dataclasses.is_dataclass(h) and _has_float_hint(h, top=True):
             env[f"_p_{f.name}"] = _plainer(h)
             expr = f"_p_{f.name}({v})"

@@ -458,14 +458,25 @@ def test_mocap_decimated_to_the_fusion_rate():
     assert 115 <= fused <= 121
 
 
-def test_the_innovation_inverse_is_numpys_bit_for_bit():
-    """The EKF inverts H P H^T + R with numpy's LAPACK kernel called directly (numpy's private
-    `_umath_linalg`, skipping the per-call errstate context): the same bits as np.linalg.inv,
-    so a numpy that changes that module shows here, not as a replay difference."""
-    from companion.estimation import ekf
+def test_propagation_skips_only_zeros_of_f():
+    """The compiled F P Fᵀ + Q multiplies only F's pattern entries: the strapdown writes no
+    entry outside it (else the product would silently drop it), and on an F filled in its
+    pattern the product is the dense one."""
+    from companion.estimation import ekf_kernels as k
 
+    F = np.zeros((15, 15))
+    nom = (0.1, 0.2, 1.0, 0.3, -0.2, 0.1) + (0.9, 0.1, -0.3, 0.2) + (0.01, -0.02, 0.03) * 2
+    k.strapdown(nom, (0.3, -0.2, 0.5), (0.4, 0.1, G + 0.7), 0.004, G, F)
+    inside = np.zeros((15, 15), dtype=bool)
+    for i in range(15):
+        inside[i, k.F_COL[k.F_START[i]:k.F_START[i + 1]]] = True
+    assert not F[~inside].any()
     rng = np.random.default_rng(7)
-    for _ in range(50):
-        a = rng.normal(size=(6, 6))
-        s = a @ a.T + np.diag(rng.uniform(1e-8, 1e-2, 6))
-        assert np.array_equal(ekf._inv(s), np.linalg.inv(s))
+    a = rng.normal(size=(15, 15))
+    P = a @ a.T
+    Q = np.diag(rng.uniform(0, 1, 15))
+    F = np.where(inside, rng.normal(size=(15, 15)), 0.0)
+    out = k.propagate(F, P, Q)
+    assert np.allclose(out, F @ P @ F.T + Q, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(out, out.T)
+
