@@ -151,19 +151,33 @@ def update_pose(P, R_diag, y):
     state at zero: K = P Hᵀ S⁻¹, S = H P Hᵀ + R, P' = (I - K H) P (I - K H)ᵀ + K R Kᵀ, the
     products by H written as row and column selections. Returns (K y, P')."""
     idx = _MEAS
-    S = np.empty((6, 6))
-    for a in range(6):
-        for b in range(6):
-            S[a, b] = P[idx[a], idx[b]]
-        S[a, a] += R_diag[a]
-    SI = np.linalg.inv(S)
+    # S = L Lᵀ (Cholesky: S is positive definite, R is), then each row of K = P Hᵀ S⁻¹ solves
+    # S k = (P Hᵀ)ᵢ by forward and back substitution (S symmetric)
+    L = np.zeros((6, 6))
+    for j in range(6):
+        s = P[idx[j], idx[j]] + R_diag[j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, 6):
+            s = P[idx[i], idx[j]]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
     K = np.empty((15, 6))
+    z = np.empty(6)
     for i in range(15):
-        for b in range(6):
-            s = 0.0
-            for a in range(6):
-                s += P[i, idx[a]] * SI[a, b]
-            K[i, b] = s
+        for a in range(6):
+            s = P[i, idx[a]]
+            for k in range(a):
+                s -= L[a, k] * z[k]
+            z[a] = s / L[a, a]
+        for a in range(5, -1, -1):
+            s = z[a]
+            for k in range(a + 1, 6):
+                s -= L[k, a] * K[i, k]
+            K[i, a] = s / L[a, a]
     X = np.empty((15, 15))  # (I - K H) P = P - K (H P)
     for i in range(15):
         for j in range(15):
