@@ -15,10 +15,12 @@ estimator's post-processing). incl_err_deg: RMS error of the inclination from 0.
 Goals: p99 < 1 ms at N = 20, < 3 ms at N = 50, >= 10x faster than ipopt.
 
 The default form answers a solve from the unconstrained window (smoother.py) when that satisfies
-the constraints and runs qrqp otherwise: qp_frac_* is the share of solves that needed qrqp.
-While rolling pressed on the surface none do; loss_* repeat the QP form on the same roll ending
-in a contact loss halfway (the cone then holds the force at its apex, the QP runs; loss_qp_*
-are the times of those solves alone).
+the constraints, from the cone nodes' QP (reduced.py) when only the cone binds, and runs qrqp
+otherwise (a box might bind, or the shortcut cannot show its answer optimal): qp_frac_* is the
+share of solves that needed qrqp, cone_frac_* the cone nodes' QP's. While rolling pressed on
+the surface neither runs; loss_* repeat the QP form on the same roll ending in a contact loss
+halfway (the cone then holds the force at its apex; loss_cone_* and loss_qp_* are the times of
+those solves alone).
 """
 
 from __future__ import annotations
@@ -42,15 +44,20 @@ class _CpuTimed:
     box shared with other jobs the wall clock includes waiting for the core."""
 
     def __init__(self, mhe):
-        self.mhe, self.cpu_ms = mhe, []
+        self.mhe, self.cpu_ms, self.path = mhe, [], []
 
     def push(self, *a):
         return self.mhe.push(*a)
 
     def solve(self):
+        m = self.mhe
+        n0 = (m.fast_solves, m.cone_solves, m.qp_solves)
         c0 = time.thread_time_ns()
-        s = self.mhe.solve()
+        s = m.solve()
         self.cpu_ms.append((time.thread_time_ns() - c0) * 1e-6)
+        n1 = (m.fast_solves, m.cone_solves, m.qp_solves)
+        self.path.append(next((p for p, a, b in zip(("window", "cone", "qp"), n0, n1,
+                                                    strict=True) if b > a), ""))
         return s
 
 
@@ -64,11 +71,16 @@ def measure(st, cfg: MheConfig, every: int = 1) -> dict:
     cpu = mhe.cpu_ms[first:]
     inc = np.array([s.inclination_rad for s in sols])
     err = np.degrees(inc[t >= 0.5] - st.gamma_rad)
-    qp = [s.iterations > 0 for s in solved]  # 0: the unconstrained window answered
-    qp_ms = [m for m, q in zip(ms, qp, strict=True) if q]
+    path = mhe.path[first:]
+
+    def by(p):
+        v = [m for m, q in zip(ms, path, strict=True) if q == p]
+        return (pct(v, 50), pct(v, 99)) if v else (None, None)
     return {"p50": pct(ms, 50), "p99": pct(ms, 99), "max": float(np.max(ms)),
-            "qp_frac": float(np.mean(qp)), "qp_p50": pct(qp_ms, 50) if qp_ms else None,
-            "qp_p99": pct(qp_ms, 99) if qp_ms else None,
+            "qp_frac": float(np.mean([q == "qp" for q in path])),
+            "cone_frac": float(np.mean([q == "cone" for q in path])),
+            "qp_p50": by("qp")[0], "qp_p99": by("qp")[1],
+            "cone_p50": by("cone")[0], "cone_p99": by("cone")[1],
             "cpu_p50": pct(cpu, 50), "cpu_p99": pct(cpu, 99),
             "incl_rms": float(np.sqrt(np.mean(err ** 2))),
             "incl_max": float(np.max(np.abs(err))),
@@ -113,6 +125,9 @@ def main() -> None:
         "loss_p50_ms_n50": l50["p50"], "loss_p99_ms_n50": l50["p99"],
         "loss_cpu_p99_ms_n20": l20["cpu_p99"], "loss_cpu_p99_ms_n50": l50["cpu_p99"],
         "loss_qp_frac_n20": l20["qp_frac"], "loss_qp_frac_n50": l50["qp_frac"],
+        "loss_cone_frac_n20": l20["cone_frac"], "loss_cone_frac_n50": l50["cone_frac"],
+        "loss_cone_p50_ms_n20": l20["cone_p50"], "loss_cone_p99_ms_n20": l20["cone_p99"],
+        "loss_cone_p50_ms_n50": l50["cone_p50"], "loss_cone_p99_ms_n50": l50["cone_p99"],
         "loss_qp_p50_ms_n20": l20["qp_p50"], "loss_qp_p99_ms_n20": l20["qp_p99"],
         "loss_qp_p50_ms_n50": l50["qp_p50"], "loss_qp_p99_ms_n50": l50["qp_p99"],
         "loss_failed_n20": l20["failed"], "loss_failed_n50": l50["failed"],

@@ -208,7 +208,8 @@ def test_warm_start_does_not_change_the_answer():
 
 def _lockstep(a, b, st, every=2, at=None):
     """Push the stream into both estimators, solve both every `every` pushes (calling at(k)
-    first at push k): per solve (k, a's solution, b's, whether a's fast path answered)."""
+    first at push k): per solve (k, a's solution, b's, which of a's paths answered: 'window'
+    (the unconstrained window), 'cone' (the cone nodes' QP), 'qp' or '' (warm-up, failed))."""
     out = []
     for k in range(len(st.t_ns)):
         if at is not None:
@@ -217,23 +218,29 @@ def _lockstep(a, b, st, every=2, at=None):
             m.push(int(st.t_ns[k]), tuple(st.p_w[k]), st.q_wb[k], float(st.thrust_n[k]),
                    tuple(st.arm_force_w[k]))
         if k % every == every - 1:
-            fast0 = a.fast_solves
-            out.append((k, a.solve(), b.solve(), a.fast_solves > fast0))
+            c0 = (a.fast_solves, a.cone_solves, a.qp_solves)
+            sa = a.solve()
+            c1 = (a.fast_solves, a.cone_solves, a.qp_solves)
+            path = next((p for p, x, y in zip(("window", "cone", "qp"), c0, c1, strict=True)
+                         if y > x), "")
+            out.append((k, sa, b.solve(), path if sa.ok else ""))
     return out
 
 
-def test_fast_path_is_the_qp_optimum_and_hands_over_when_constraints_bind():
-    """The unconstrained window (RTS pass over the arrival filter, smoother.py) answers while it
-    satisfies the constraints, and then equals the QP's answer; after a contact loss the cone
-    binds (the filter would pull) and the QP answers, with the same result as a QP-only MHE."""
+@pytest.mark.parametrize("noise_bound", [6.0, 2.5])
+def test_shortcuts_are_the_qp_optimum_and_hand_over_when_constraints_bind(noise_bound):
+    """The unconstrained window (an RTS pass over the arrival filter, smoother.py) answers while
+    it satisfies every constraint; after a contact loss the cone binds (the filter would pull)
+    and the cone nodes' QP (reduced.py) answers while the boxes stay clear; when a box might
+    bind (the tight noise bound) the full QP does. Every answer is the QP-only MHE's."""
     st = make_stream(60.0, seed=1, t_approach=0.5, t_roll=1.0, t_loss=1.0)
-    a = ContactMhe(MheConfig(), st.mass_nominal)
-    b = ContactMhe(MheConfig(fast_path=False), st.mass_nominal)
+    cfg = MheConfig(noise_bound_sigma=noise_bound)
+    a = ContactMhe(cfg, st.mass_nominal)
+    b = ContactMhe(dataclasses.replace(cfg, fast_path=False), st.mass_nominal)
     rows = _lockstep(a, b, st)
-    fast = [r for r in rows if r[3]]
-    handed = [r for r in rows if not r[3] and r[1].status == "ok"]
-    assert len(fast) > 100 and len(handed) > 50 and b.fast_solves == 0
-    assert a.fast_solves + a.qp_solves == len([r for r in rows if r[1].status != "warmup"])
+    by = {p: [r for r in rows if r[3] == p] for p in ("window", "cone", "qp")}
+    assert len(by["window"]) > 100 and len(by["cone"]) > 50 and b.fast_solves == 0
+    assert (len(by["qp"]) > 5) == (noise_bound < 3.0)
     both = [(sa, sb) for _, sa, sb, _ in rows if sa.ok and sb.ok]
     assert len(both) >= len(rows) - 2  # qrqp fails now and then at the apex (warm-start path)
     assert sum(not r[1].ok for r in rows) <= sum(not r[2].ok for r in rows)
@@ -242,11 +249,12 @@ def test_fast_path_is_the_qp_optimum_and_hands_over_when_constraints_bind():
         np.testing.assert_allclose(sa.force_w, sb.force_w, rtol=0, atol=1e-9)
         np.testing.assert_allclose(sa.p_w, sb.p_w, rtol=0, atol=1e-9)
         np.testing.assert_allclose(sa.v_w, sb.v_w, rtol=0, atol=1e-9)
-    # the handed-over solves are the constrained ones: after the loss, away from the filter
-    assert all(st.t_ns[k] >= st.t_loss_ns for k, *_ in handed)
-    assert any(st.t_ns[k] >= st.t_loss_ns for k, *_ in fast)  # and it comes back
-    assert all(sa.iterations == 0 for _, sa, _, f in fast)
-    assert all(sa.iterations > 0 for _, sa, _, _ in handed)
+    # the cone binds after the loss (a tight noise box while rolling too); the window comes
+    # back now and then
+    assert all(st.t_ns[k] >= st.t_loss_ns for k, *_ in by["cone"])
+    assert any(st.t_ns[k] >= st.t_loss_ns for k, *_ in by["window"])
+    assert all(sa.iterations == 0 for _, sa, _, _ in by["window"] + by["cone"])
+    assert all(sa.iterations > 0 for _, sa, _, _ in by["qp"])
 
 
 def test_fast_path_waits_out_a_mass_change():
@@ -264,12 +272,12 @@ def test_fast_path_waits_out_a_mass_change():
             b.set_mass(st.mass_nominal * 1.05)
     rows = _lockstep(a, b, st, every=1, at=at)
     assert all(sa.ok and sb.ok for _, sa, sb, _ in rows)
-    for k, sa, sb, f in rows:
+    for k, sa, sb, path in rows:
         np.testing.assert_allclose(sa.force_w, sb.force_w, rtol=0, atol=1e-9)
         if k_mass <= k < k_mass + a.n - 1:  # the window still holds an old-mass step
-            assert not f
+            assert path == "qp"
         elif k > 2 * a.n:
-            assert f
+            assert path == "window"
 
 
 def test_config_is_described_and_validated():

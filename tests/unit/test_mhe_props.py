@@ -3,6 +3,7 @@ force lies in the friction pyramid (so it never pulls); without constraints it i
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -62,3 +63,22 @@ def test_unconstrained_equals_its_filter(f, seed):
     x, _ = mhe.filter_state()
     np.testing.assert_allclose(s.force_w, x[6:9], atol=1e-9)
     np.testing.assert_allclose(s.p_w, x[0:3], atol=1e-9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(n=unit, f=st.tuples(*[st.floats(-20, 20)] * 3), seed=st.integers(0, 10_000),
+       bound=st.sampled_from([6.0, 1.5]))
+def test_shortcuts_equal_the_qp(n, f, seed, bound):
+    """Whichever path answers (the unconstrained window, the cone nodes' QP, the full QP), the
+    answer is the full QP's, on any data and cone."""
+    cfg = MheConfig(horizon=6, cone_stride=3, noise_bound_sigma=bound)
+    sols = []
+    for fast in (True, False):
+        mhe = ContactMhe(dataclasses.replace(cfg, fast_path=fast), M, private_form=True)
+        mhe.set_cone_normal(tuple(np.array(n) / np.linalg.norm(n)))
+        _feed(mhe, np.random.default_rng(seed), np.array(f))
+        sols.append(mhe.solve())
+    if not (sols[0].ok and sols[1].ok):
+        return
+    np.testing.assert_allclose(sols[0].force_w, sols[1].force_w, atol=1e-8)
+    np.testing.assert_allclose(sols[0].p_w, sols[1].p_w, atol=1e-9)

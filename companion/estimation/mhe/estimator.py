@@ -16,6 +16,12 @@ work, not the optimum: the QP is strictly convex; tests/unit/test_mhe.py solves 
 the averaged normal and the converged latch depend on which nodes were solved too, so in sim and
 replay solve at a fixed cadence. `solve_ms` is wall clock, the one field not reproducible.
 
+Solve paths (qp form; cfg.fast_path): the unconstrained window, exact from the filter's stored
+gains (smoother.py), answers when it meets every constraint; when only the cone binds, the cone
+nodes' QP (reduced.py); else qrqp. Each is the QP's optimum (it is strictly convex), so the
+path changes the work, not the answer (tests/unit/test_mhe.py, test_mhe_props.py). qrqp's own
+answers are checked on every cone node (it reported success with the pyramid violated).
+
 Garbage collection: `solve` disables the collector for its duration (cfg.gc_guard) and restores
 it; the switch is process-wide, so the tick thread also runs without it for those ~0.5 ms.
 """
@@ -61,12 +67,13 @@ from companion.estimation.mhe.model import (
     step_offset,
 )
 from companion.estimation.mhe.qp import N_CONE, NU, MheForm
+from companion.estimation.mhe.reduced import MarginalFn, correction, solve_cone
 from companion.estimation.mhe.smoother import WindowFn, rts_gains
 
 Vec3 = tuple[float, float, float]
 
 _FORMS: dict[tuple, MheForm] = {}
-_WINDOWS: dict[tuple, WindowFn] = {}
+_WINDOWS: dict[tuple, tuple[WindowFn, MarginalFn]] = {}
 
 
 def cone_stride(cfg: MheConfig) -> int:
@@ -86,14 +93,16 @@ def _form(cfg: MheConfig, private: bool) -> MheForm:
     return _FORMS[key]
 
 
-def _window_fn(cfg: MheConfig, private: bool) -> WindowFn:
-    """The unconstrained window's Function (smoother.py), shared like the form."""
+def _window_fns(cfg: MheConfig, private: bool) -> tuple[WindowFn, MarginalFn]:
+    """The unconstrained window's Function (smoother.py) and the cone nodes' marginal's
+    (reduced.py), shared like the form."""
     key = (cfg.horizon, cone_stride(cfg))
     if private or key not in _WINDOWS:
-        fn = WindowFn(cfg.horizon, np.arange(cfg.horizon, -1, -key[1])[::-1])  # qp.py's nodes
+        nodes = np.arange(cfg.horizon, -1, -key[1])[::-1]  # qp.py's cone nodes, oldest first
+        fns = (WindowFn(cfg.horizon, nodes), MarginalFn(cfg.horizon, nodes))
         if private:
-            return fn
-        _WINDOWS[key] = fn
+            return fns
+        _WINDOWS[key] = fns
     return _WINDOWS[key]
 
 
@@ -208,7 +217,10 @@ class ContactMhe:
         self.fast_solves = 0  # solves answered by the unconstrained window (smoother.py)
         self.qp_solves = 0  # solves that needed the QP (a constraint active, or the nlp form)
         self._mass_total = -self.n  # nodes pushed when the mass last changed
-        self.window = _window_fn(cfg, private_form) if cfg.fast_path and not self.nlp else None
+        self.window, self.marginal = _window_fns(cfg, private_form) if (
+            cfg.fast_path and not self.nlp) else (None, None)
+        self._cone_nodes = np.arange(self.n, -1, -cone_stride(cfg))[::-1]  # qp.py's, oldest 1st
+        self.cone_solves = 0  # solves answered by the cone nodes' QP (reduced.py)
         self.projected = 0  # solves whose newest force was moved into the cone (round-off)
         self.form.set_bounds(lbx, ubx)
         self.plane = ContactPlane(cfg.mocap_pos_std_m, cfg.axle_std_rad, cfg.geom_floor_rad,
@@ -356,18 +368,10 @@ class ContactMhe:
         i0 = b.n - n - 1
         cone = self._cone
         cone_on = self.cfg.friction_cone and cone is not None
-        win = self.window
-        if win is not None and b.total - self._mass_total >= n:  # else not the QP's model
-            if cone_on:
-                win.facets[:] = _facets(cone, self.cfg.mu_cone).ravel()
-            big_f, big_e, cone_out = win(b.xhat[i0: b.n], b.xbar[i0: b.n],
-                                         b.gain[i0: b.n - 1], b.gnoise[i0: b.n - 1])
-            k = self.cfg.noise_bound_sigma
-            if (big_f <= self.cfg.force_bound_n and (k <= 0.0 or big_e <= k)
-                    and (not cone_on or cone_out <= 0.0)):  # no tolerance: on a tie, the QP
-                self.fast_solves += 1
-                self._warm = None  # no constraint active: the QP's duals would all be zero
-                return win.x_end.copy(), True, "ok", 0, True
+        if self.window is not None and b.total - self._mass_total >= n:  # else not the QP's
+            x = self._shortcut(i0, cone if cone_on else None)
+            if x is not None:  # the QP's warm start stays its own last solve's (cold after
+                return x, True, "ok", 0, True  # a contact loss, qrqp ran out of iterations)
         self.qp_solves += 1
         dts = np.diff(w[:, C_T])
         if self.nlp:
@@ -382,11 +386,16 @@ class ContactMhe:
                                 self.s_v, self.mass, self.cfg.accel_std_mps2)))
         pvec = np.concatenate((w[:, C_YP: C_HV + 1].ravel(), steps.ravel(), glob))
         z0, lx0, lg0 = self._warm_start(w, i0)
+        facets = _facets(cone, self.cfg.mu_cone) if cone_on else None
         z, lx, lg, ok, status, iters = form.solve(pvec, cone_on, z0, lx0, lg0)
+        if ok and self._cone_broken(z, facets):
+            ok, status = False, "cone violated"
         if not ok and lx0 is not None:  # qrqp can stall from a stale active set: once cold
             self.retries += 1
             z, lx, lg, ok, status, it2 = form.solve(pvec, cone_on, z0, None, None)
             iters += it2
+            if ok and self._cone_broken(z, facets):
+                ok, status = False, "cone violated"
         if ok and np.all(np.isfinite(z)):
             self._warm = (b.total, z, lx, lg)
             x = z[n * form.stride: n * form.stride + NX].copy()
@@ -396,8 +405,59 @@ class ContactMhe:
                     return self._fallback(i_end, cone), False, "failed: cone violated", iters, True
                 self.projected += moved > 0.0
             return x, True, "ok", iters, True
-        self._warm = None
+        # the warm start stays the last good solve's (cold after each failure, qrqp at N = 50
+        # after a contact loss failed again and again)
         return self._fallback(i_end, cone), False, f"failed: {status}", iters, True
+
+    def _cone_broken(self, z: np.ndarray, facets: np.ndarray | None) -> bool:
+        """qrqp can report success with the pyramid violated by tenths of a N on an older cone
+        node (found by tests/unit/test_mhe_props.py; ipopt and the cone nodes' QP agreed on the
+        feasible optimum): more than the newest node's round-off allowance is a failed solve."""
+        if facets is None:
+            return False
+        st = self.form.stride
+        f = np.array([z[k * st + 6: k * st + 9] for k in self._cone_nodes])
+        return float((f @ facets.T).max()) > 1e-2
+
+    def _shortcut(self, i0: int, cone: np.ndarray | None) -> np.ndarray | None:
+        """The optimum without the QP solver, or None: the unconstrained window when it meets
+        every constraint (smoother.py), else when only the cone binds the cone nodes' QP
+        (reduced.py). Both are the QP's optimum exactly (it is convex); None whenever that
+        cannot be shown (the QP decides)."""
+        b, win, cfg = self.buf, self.window, self.cfg
+        if cone is not None:
+            facets = _facets(cone, cfg.mu_cone)
+            win.facets[:] = facets.ravel()
+        big_f, big_e, cone_out = win(b.xhat[i0: b.n], b.xbar[i0: b.n], b.gain[i0: b.n - 1],
+                                     b.gnoise[i0: b.n - 1])
+        k = cfg.noise_bound_sigma
+        if big_f > cfg.force_bound_n or (k > 0.0 and big_e > k):
+            return None
+        if cone is None or cone_out <= 0.0:  # no tolerance: on a tie, the reduced QP
+            self.fast_solves += 1
+            return win.x_end.copy()
+        mg = self.marginal
+        mg(b.phat[i0: b.n], b.pbar[i0: b.n], b.gain[i0: b.n - 1])
+        res = solve_cone(win.xs[self._cone_nodes, 6:9].ravel(), mg.s, facets)
+        if res is None:
+            return None
+        w, rho, _ = res
+        # the boxes: each quantity moves by <= its posterior std x rho (reduced.py); if that
+        # bound does not clear them, the exact change of the whole window
+        f_std = math.sqrt(float(np.max(b.phat[i0: b.n, 6:9, 6:9].diagonal(0, 1, 2))))
+        if big_f + rho * f_std > cfg.force_bound_n or (k > 0.0 and big_e + rho > k):
+            rows = b.rows[i0: b.n]
+            dx, de = correction(mg.ps, b.gain[i0: b.n - 1], self._cone_nodes, w,
+                                np.diff(rows[:, C_T]),
+                                rows[:-1, C_L: C_L + 9].reshape(-1, 3, 3), M2MM / self.mass,
+                                cfg.force_rw_n_per_sqrt_s)
+            if (np.abs(win.xs[:, 6:9] + dx[:, 6:9]).max() > cfg.force_bound_n
+                    or (k > 0.0 and np.abs(win.es + de).max() > k)):
+                return None
+        self.cone_solves += 1
+        x = win.x_end - mg.c_end @ w
+        x[6:9] = _into_cone(x[6:9], cone, cfg.mu_cone)[0]  # round-off only
+        return x
 
     def _fallback(self, i: int, cone) -> np.ndarray:
         """The filter's state, its force moved into the cone: even a failed solve (ok False, not

@@ -56,17 +56,19 @@ class WindowFn:
         cone = ca.vertcat(*[ca.mtimes(fac, xs[int(k)][6:9]) for k in cone_nodes])
         margins = ca.vertcat(ca.mmax(ca.fabs(f_all)), ca.mmax(ca.fabs(e_all)), ca.mmax(cone))
         self.fn = ca.Function("mhe_window", [xhat, xbar, gain, gnoise, facets],
-                              [xs[n], margins])
+                              [ca.vertcat(*xs), ca.vertcat(*es) if n else ca.SX(0, 1), margins])
         self._buf, self._trigger = self.fn.buffer()
         self.facets = np.zeros(9)
-        self.x_end, self.margins = np.zeros(NX), np.zeros(3)
+        self.xs, self.es, self.margins = np.zeros((n + 1, NX)), np.zeros((n, NE)), np.zeros(3)
+        self.x_end = self.xs[n]  # a view: the newest state
         self._buf.set_arg(4, memoryview(self.facets))
-        self._buf.set_res(0, memoryview(self.x_end))
-        self._buf.set_res(1, memoryview(self.margins))
+        for i, a in enumerate((self.xs, self.es, self.margins)):
+            self._buf.set_res(i, memoryview(a.reshape(-1)))
 
     def __call__(self, xhat, xbar, gain, gnoise) -> np.ndarray:
         """Rows i0..i0+n of the buffer's arrays (C-contiguous slices, not copied); returns the
-        margins [max |F|, max |e|, max d_i.F on the cone nodes] (x_end holds the newest state)."""
+        margins [max |F|, max |e|, max d_i.F on the cone nodes]; the window's states and noises
+        are left in xs and es (overwritten by the next call)."""
         for i, a in enumerate((xhat, xbar, gain, gnoise)):
             self._buf.set_arg(i, memoryview(a.reshape(-1)))
         self._trigger()
