@@ -131,7 +131,8 @@ class MheSolution:
     ok: the solver succeeded (else the fields hold the unconstrained filter's estimate).
     status: 'ok', 'warmup' (window not full: the filter's estimate), 'failed: <solver status>'
     (or 'late' when the worker's deadline passed). solve_ms: wall clock of the whole solve()
-    call, packing and post-processing included.
+    call, packing and post-processing included. iterations: the QP solver's (0: answered without
+    it, by the unconstrained window or the cone nodes' QP).
     """
 
     stamp_ns: int
