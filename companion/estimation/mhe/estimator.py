@@ -371,8 +371,8 @@ class ContactMhe:
         cone_on = self.cfg.friction_cone and cone is not None
         if self.window is not None and b.total - self._mass_total >= n:  # else not the QP's
             x = self._shortcut(i0, cone if cone_on else None)
-            if x is not None:  # the QP's warm start stays its own last solve's (cold after
-                return x, True, "ok", 0, True  # a contact loss, qrqp ran out of iterations)
+            if x is not None:  # the QP's warm start stays its last solve's: reset, qrqp
+                return x, True, "ok", 0, True  # started cold after a loss ran out of iterations
         self.qp_solves += 1
         dts = np.diff(w[:, C_T])
         if self.nlp:
