@@ -216,6 +216,10 @@ class Ekf:
         self._pre_init: list[tuple[int, tuple, tuple, int]] = []  # IMU seen before the first pose
         self._initialised = False
         self._t_ns = 0  # time of the current state
+        # the state has been propagated by an IMU sample since it was initialised: before that
+        # its time is a pose's, and a `t_ns - _t_ns` within max_extrapolation_s says nothing
+        # about the IMU (healthy for 50 ms on the first pose, then stale until the IMU came)
+        self._propagated = False
         self._imu_ns: int | None = None  # stamp of the latest IMU sample
         self._gyro: tuple = (0.0, 0.0, 0.0)
         self._accel: tuple = (0.0, 0.0, gravity_mps2)
@@ -362,7 +366,7 @@ class Ekf:
         v = (vx + awx * dt, vy + awy * dt, vz + awz * dt)
         if dt > 0.0:
             q = qmul_exp(q, wx * dt, wy * dt, wz * dt)
-        imu_fresh = t_ns - self._t_ns <= self._max_extrap_ns
+        imu_fresh = self._propagated and t_ns - self._t_ns <= self._max_extrap_ns
         age = (t_ns - self._last_accept_ns) * 1e-9 if self._last_accept_ns is not None else math.inf
         pos_std = self.pos_std_m()
         return StateEstimate.make(
@@ -393,6 +397,7 @@ class Ekf:
         kf.x[:] = 0.0
         self._initialised = True
         self._t_ns = t_m
+        self._propagated = False
         self._last_fused_ns = self._last_accept_ns = t_m
         self.counters.accepted += 1
         g, a, period = self._gyro, self._accel, self._period_ns
@@ -409,6 +414,7 @@ class Ekf:
     def _step(self, t: int, g, a, period: int) -> None:
         self._predict(g, a, t - self._t_ns, period)
         self._t_ns = t
+        self._propagated = True
         hist = self._hist
         kf = self.kf
         hist.append(_Snap(t, kf.nom, kf.P, g, a, period))
@@ -445,8 +451,9 @@ class Ekf:
         # The reset Jacobian I - [δθ/2]x is skipped: δθ is ~1e-3 rad, its effect ~1e-6 relative.
 
     def imu_stale(self, t_ns: int) -> bool:
-        """No IMU sample for longer than the estimate may extrapolate: an IMU stall."""
-        return self._initialised and t_ns - self._t_ns > self._max_extrap_ns
+        """No IMU sample for longer than the estimate may extrapolate: an IMU stall (not
+        before the first sample: an IMU that has not started is not a stall)."""
+        return self._propagated and t_ns - self._t_ns > self._max_extrap_ns
 
     def _restart_after_stall(self, t: int, g, a, period: int) -> None:
         """The IMU was silent for longer than `_STALL_NS`. Integrating one

@@ -5,7 +5,8 @@ are on the surface, whether the terrestrial controller is out of thrust) and wha
 asks, and returns the mode and, on every change, a `ModeEvent` with its reason.
 
     WAIT_ESTIMATOR --healthy--> READY --offboard and armed (or not required)--> AERIAL
-    AERIAL --estimator unhealthy--> FAILSAFE --healthy for 1 s--> AERIAL
+    AERIAL --estimator unhealthy--> FAILSAFE --healthy for 1 s--> AERIAL (READY if PX4 is
+                                                    no longer in offboard)
     AERIAL --PX4 left offboard--> READY (the pilot or PX4 took over: hold, stream, wait)
     AERIAL --"attach"--> APPROACH --contact confirmed--> CONTACT --settled--> TERRESTRIAL
     APPROACH --"attach_failed" (no contact in time)--> FAILSAFE_HOLD
@@ -128,6 +129,10 @@ class ModeManager:
             return self._go(t_ns, READY, "PX4 left offboard or the link dropped: holding")
         if (m == FAILSAFE and self._healthy_since is not None
                 and t_ns - self._healthy_since >= HOLD_AFTER_FAILSAFE_S * 1e9):
+            if not in_control:  # PX4 left offboard meanwhile (its link dropped): hold, not
+                # one tick of AERIAL before the check below sends it to READY
+                return self._go(t_ns, READY, "estimator healthy again for 1 s; PX4 not in "
+                                "offboard: holding")
             return self._go(t_ns, AERIAL, "estimator healthy again for 1 s")
         return None
 

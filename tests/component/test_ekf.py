@@ -342,6 +342,26 @@ def test_not_initialised_until_first_valid_pose():
     assert est.pos_std_m > 0.0
 
 
+def test_not_healthy_before_the_first_imu_sample():
+    """A pose first (the IMU stream not started yet, or held until TIMESYNC converged): the
+    state has not been propagated, so the estimate is not healthy, and not an IMU stall,
+    until a sample comes. It used to be healthy for max_extrapolation_s after the pose, then
+    stale (imu_stale logged, READY -> WAIT_ESTIMATOR -> READY at every start)."""
+    cfg = EkfConfig()
+    ekf = Ekf(cfg, G)
+    assert ekf.on_mocap(pose(0))
+    extrap = round(cfg.max_extrapolation_s * 1e9)
+    for t in (0, extrap // 2, 2 * extrap, 3 * extrap):
+        assert not ekf.estimate(t, hdr(t)).healthy
+        assert not ekf.imu_stale(t)
+    t1 = 3 * extrap + IMU_NS  # (a gap under 0.2 s: integrated, not a restart)
+    ekf.on_imu(imu(t1))
+    ekf.on_mocap(pose(t1 - IMU_NS // 2))  # still within the rewind window
+    assert ekf.estimate(t1, hdr(t1)).healthy
+    assert not ekf.imu_stale(t1 + extrap)
+    assert ekf.imu_stale(t1 + extrap + 1)  # a stall once it had started
+
+
 def test_too_old_and_out_of_order():
     cfg = EkfConfig()
     ekf = Ekf(cfg, G)

@@ -37,6 +37,21 @@ def test_live_waits_for_offboard_and_falls_back_to_ready():
     assert m.update(7, False, _fcu()).mode == modes.FAILSAFE
 
 
+def test_failsafe_recovery_without_offboard_holds_in_ready():
+    """The estimator back after a PX4 link loss (its IMU returns with the link), PX4 in its
+    own failsafe, not offboard: READY (hold, stream, wait for offboard again), not one tick of
+    AERIAL that the next update takes back."""
+    m = modes.ModeManager(require_offboard=True)
+    m.update(0, True)
+    m.update(1, True, _fcu())
+    assert m.update(2, False, _fcu()).mode == modes.FAILSAFE
+    assert m.update(3, True, _fcu(offboard=False)) is None
+    ev = m.update(3 + S, True, _fcu(offboard=False))
+    assert ev.mode == modes.READY and "not in offboard" in ev.reason
+    assert m.update(3 + S + 1, True, _fcu(offboard=False)) is None
+    assert m.update(3 + S + 2, True, _fcu()).mode == modes.AERIAL
+
+
 def test_land_request_is_final():
     m = modes.ModeManager()
     m.update(0, True)
