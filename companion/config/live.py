@@ -77,6 +77,11 @@ class LiveConfig:
                                         "not in control (PX4 link down or out of offboard) this "
                                         "long in flight: abort, land and end the flight; a "
                                         "shorter loss resumes (live.px4.resume_offboard)")
+    hold_wait_s: float = param(30.0, "s", 0.0, 600.0,
+                               "in failsafe_hold (the mission abandoned: contact lost, attach "
+                               "failed, a ground hold) hold this long for the ground to send a "
+                               "mission, which is flown; then land and end the flight. Without "
+                               "the ground link, or with the estimator unhealthy, land at once")
     land_wait_s: float = param(3.0, "s", 0.0, 120.0,
                                "after the mission: PX4 lands this long before the disarm")
     log_dir: str = param("logs", "", desc="where the MCAP logs go")

@@ -514,8 +514,14 @@ class Pipeline:
 
     @property
     def mission_done(self) -> bool:
-        return self.mission_t0_ns is not None and (
-            self.mission.done or self.modes.mode == modes.FAILSAFE_HOLD)
+        """Flown to its end. A hold (FAILSAFE_HOLD) is not an end: it waits for the ground to
+        send a mission (the live service lands after `live.hold_wait_s`), see `holding`."""
+        return self.mission_t0_ns is not None and self.mission.done
+
+    @property
+    def holding(self) -> bool:
+        """In FAILSAFE_HOLD: the mission abandoned, holding clear of any surface."""
+        return self.modes.mode == modes.FAILSAFE_HOLD
 
     # ------------------------------------------------------------------------------ inputs
     def _learn_thrust(self, imu: list[ImuSample], bias_z: float) -> None:

@@ -120,6 +120,8 @@ class Service:
         self.setpoint_sent_ns: collections.deque[int] = collections.deque(maxlen=200_000)
         self.mocap_to_setpoint_ns: collections.deque[int] = collections.deque(maxlen=200_000)
         self.result: str | None = None
+        self.hold_result: str | None = None  # how a hold ended the flight (see _hold_over)
+        self._held_since: float | None = None
 
     # ------------------------------------------------------------------------------ edges
     def _put(self, msg: InputMsg) -> None:
@@ -195,6 +197,7 @@ class Service:
                 "mailbox_dropped": self.mailbox.dropped, "ignored": self.pipeline.ignored,
                 "inputs_rejected": self.pipeline.diags.per_source("input_rejected"),
                 "mission_done": self.pipeline.mission_done, "task": self.pipeline.task_index,
+                "holding": self.pipeline.holding,
                 "fcu": None if fcu is None else {"link_ok": fcu.link_ok, "armed": fcu.armed,
                                                  "offboard": fcu.offboard,
                                                  "battery_v": fcu.battery_v},
@@ -278,7 +281,7 @@ class Service:
         await self.px4.start_offboard()
         log.info("offboard: flying the mission")
         await self._supervise()
-        log.info("mission done")
+        log.info("%s", self.hold_result or "mission done")
 
     def _check_px4_idle(self) -> None:
         """Take control only of a PX4 on the ground, disarmed. Armed already, it is flying on
@@ -308,15 +311,19 @@ class Service:
         and control has been lost for less than `control_lost_abort_s`, then once setpoints
         have streamed `prestream_s` since the link came back (what PX4 needs), offboard is
         asked for again and the mission resumes. Out of control longer, or PX4 disarmed (its
-        land detector): abort, which lands and ends the flight."""
+        land detector): abort, which lands and ends the flight.
+        A hold (failsafe_hold: the mission abandoned) is a pause: see `_hold_over`."""
         live = self.cfg.live
         px4 = self.px4
         lost_since = None
         link_ok, link_back = True, None
+        self._held_since = None
         while not self.pipeline.mission_done:
             if self.stop.is_set():
                 raise FlightAborted("stopped during the mission")
             now = time.monotonic()
+            if self._hold_over(now):
+                return
             if px4.link_ok != link_ok:
                 link_ok = px4.link_ok
                 link_back = now if link_ok else None
@@ -338,6 +345,41 @@ class Service:
                         and link_back is not None and now - link_back >= live.px4.prestream_s):
                     await self._retake_offboard()
             await asyncio.sleep(0.02)
+
+    def _hold_over(self, now: float) -> bool:
+        """In failsafe_hold the core holds a point clear of any surface and waits for the
+        ground: a mission it takes there (checked, logged) is flown, the flight goes on. True
+        (land and end the flight) once it has held `live.hold_wait_s` without one, at once
+        without the ground link (nobody can send one), and when the estimate turns unhealthy
+        in the hold (the core's hold would fly on a coasting estimate: PX4 lands instead)."""
+        if not self.pipeline.holding:
+            if self._held_since is not None:
+                self._held_since = None
+                log.info("hold left: %s", self.pipeline.modes.mode)
+                self.systemd.status(f"flying: {self.pipeline.modes.mode} after a hold")
+            return False
+        wait = self.cfg.live.hold_wait_s if self.ground is not None else 0.0
+        if self._held_since is None:
+            self._held_since = now
+            what = (f"failsafe_hold: holding up to {wait:.0f} s for a ground mission, then "
+                    "landing" if wait > 0 else "failsafe_hold without a ground link: landing")
+            log.warning("%s", what)
+            self._event("hold_wait", what)
+            self.systemd.status(what)
+            if self.ground is not None:
+                self.ground.report_error(self.clock.now_ns(), "service", what)
+        est = self.last_out.estimate if self.last_out is not None else None
+        why = None
+        if est is not None and not est.healthy:
+            why = "estimator unhealthy in failsafe_hold"
+        elif now - self._held_since >= wait:
+            why = (f"held {wait:.0f} s in failsafe_hold without a ground mission" if wait > 0
+                   else "failsafe_hold without a ground link")
+        if why is None:
+            return False
+        self.hold_result = f"{why}: landing"
+        self._event("hold_over", self.hold_result)
+        return True
 
     def _report_link(self, ok: bool) -> None:
         what = ("PX4 link restored" if ok else
@@ -422,7 +464,7 @@ class Service:
             done, _ = await asyncio.wait({flight, stopper, ticker},
                                          return_when=asyncio.FIRST_COMPLETED)
             if flight in done and flight.exception() is None:
-                self.result = "mission complete"
+                self.result = self.hold_result or "mission complete"
             else:
                 flight.cancel()
                 exc = flight.exception() if flight.done() and not flight.cancelled() else None

@@ -1,0 +1,202 @@
+"""A hold from the ground in the HIL dry run: the real service (`companion run`) against
+`sim serve` (PX4 over MAVLink on UDP, NatNet), commanded over a real Zenoh session on loopback
+(the shipped robot and ground configs, user/password, the ACL).
+
+- hold, then a mission: the core holds (failsafe_hold), the service waits in the hold, takes
+  the ground's mission and flies it to its end (it used to count the hold as the mission's end
+  and land at once, refusing the mission);
+- hold, nothing sent: the service holds `live.hold_wait_s`, then lands and ends the flight,
+  saying why.
+"""
+
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import orjson
+import pytest
+
+from companion.adapters.zenoh import build_config, keys, open_session
+from companion.logging.reader import read_log
+from sim.hil_metrics import skip_unless_real_time
+from sim.peers import free_udp_ports
+
+ROOT = Path(__file__).resolve().parents[2]
+ZCONF = ROOT / "configs" / "zenoh"
+PASSWORD = "op-secret"
+K = keys("chatpm", "chatpm-1")
+MISSION = "mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 60}]"  # outlives the test
+TARGET = [0.4, 0.3, 1.2]  # where the ground's mission goes
+
+
+def _command(session, kind: str, body: dict) -> dict | None:
+    for reply in session.get(K[f"cmd/{kind}"], payload=orjson.dumps(body), timeout=5.0):
+        assert reply.ok is not None, reply.err
+        return orjson.loads(reply.ok.payload.to_bytes())
+    return None
+
+
+class _Ground:
+    """The operator's side: a session as user gcs, the mode telemetry followed."""
+
+    def __init__(self, conf_dir: Path, endpoint: str, svc: subprocess.Popen):
+        cfg = build_config(conf_dir / "ground.json5", connect=[endpoint], user="gcs",
+                           password=PASSWORD)
+        deadline = time.monotonic() + 60
+        while True:  # the service imports, then opens its session before it flies
+            try:
+                self.session = open_session(cfg, "test ground")
+                break
+            except ConnectionError:
+                assert svc.poll() is None, svc.communicate()[0]
+                assert time.monotonic() < deadline, "the service never listened"
+                time.sleep(0.2)
+        self.mode = None
+        self._lock = threading.Lock()
+        self._sub = self.session.declare_subscriber(K["mode"], self._on_mode)
+
+    def _on_mode(self, s) -> None:
+        with self._lock:
+            self.mode = orjson.loads(s.payload.to_bytes())["mode"]
+
+    def wait_mode(self, mode: str, timeout_s: float, svc: subprocess.Popen) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                if self.mode == mode:
+                    return
+            assert svc.poll() is None, f"the service ended in {self.mode}"
+            assert time.monotonic() < deadline, f"no {mode} within {timeout_s} s ({self.mode})"
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self.session.close()
+
+
+def _fly(tmp_path, hold_wait_s: float, mission: dict | None):
+    """Fly the long hover; once aerial, the ground sends hold, then (after a second in the
+    hold) `mission` if given. Returns the service's output, its exit code, the answers, the
+    log and the truth."""
+    for name in ("robot-peer.json5", "ground.json5"):
+        shutil.copy(ZCONF / name, tmp_path)
+    (tmp_path / "credentials.txt").write_text(f"gcs:{PASSWORD}\n")
+    px4, cmd, data = free_udp_ports(3)
+    with socket.socket() as s:  # a free TCP port for the robot's Zenoh listener
+        s.bind(("127.0.0.1", 0))
+        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    link, truth, log = str(tmp_path / "servo"), tmp_path / "truth.npz", tmp_path / "run.mcap"
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "sim", "serve", "--scenario", "nominal-hover", "--seed", "1",
+         "--set", MISSION, "--px4-url", f"udpout:127.0.0.1:{px4}",
+         "--natnet-command-port", str(cmd), "--natnet-data-port", str(data),
+         "--servo-link", link, "--duration", "120", "--truth", str(truth)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    svc = ground = None
+    answers = []
+    try:
+        deadline = time.monotonic() + 30
+        while not Path(link).exists():  # the peer is up once its pty link exists
+            assert sim.poll() is None, sim.stdout.read()
+            assert time.monotonic() < deadline, "sim serve did not come up"
+            time.sleep(0.1)
+        svc = subprocess.Popen(
+            [sys.executable, "-m", "companion.cli", "run", "--config", "configs/hil.yaml",
+             "--set", MISSION, "--set", f"live.px4.url=udpin:127.0.0.1:{px4}",
+             "--set", f"live.mocap.command_port={cmd}", "--set", f"live.mocap.data_port={data}",
+             "--set", f"live.servo.port={link}", "--set", "live.land_wait_s=0.5",
+             "--set", f"live.hold_wait_s={hold_wait_s}",
+             "--set", "live.ground.enabled=true",
+             "--set", f"live.ground.zenoh_config={tmp_path / 'robot-peer.json5'}",
+             "--set", f"live.ground.listen=[{ep}]", "--log", str(log)],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        ground = _Ground(tmp_path, ep, svc)
+        ground.wait_mode("aerial", 60, svc)
+        time.sleep(2.0)  # settled in the hover
+        answers.append(_command(ground.session, "mode", {"request": "hold", "id": "h"}))
+        ground.wait_mode("failsafe_hold", 10, svc)
+        if mission is not None:
+            time.sleep(1.0)  # a pause in the hold, as an operator takes
+            answers.append(_command(ground.session, "mission", mission))
+        out, _ = svc.communicate(timeout=120)
+    finally:
+        if ground is not None:
+            ground.close()
+        if svc is not None and svc.poll() is None:
+            svc.kill()
+            svc.communicate()
+        sim.terminate()
+        sim.communicate(timeout=30)
+    skip_unless_real_time(truth)
+    return out, svc.returncode, answers, log, truth
+
+
+def _events(log):
+    modes = [(m.header.stamp_ns, m.previous, m.mode, m.reason)
+             for _t, _s, m in read_log(log, topics={"/out/mode_event"})]
+    service = [(m.header.stamp_ns, m.kind, m.detail)
+               for _t, _s, m in read_log(log, topics={"/service/event"})
+               if m.kind.startswith("hold_")]
+    return modes, service
+
+
+def _truth_at(truth, t0_ns: int, t1_ns: int) -> np.ndarray:
+    tr = np.load(truth)
+    sel = (tr["t_ns"] >= t0_ns) & (tr["t_ns"] <= t1_ns)
+    return tr["p_w"][sel]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_a_ground_mission_taken_in_the_hold_is_flown(tmp_path):
+    mission = {"id": "after-hold", "tasks": [
+        {"kind": "goto", "target_w": TARGET, "speed_mps": 0.3},
+        {"kind": "hover", "target_w": TARGET, "duration_s": 3.0}]}
+    out, code, answers, log, truth = _fly(tmp_path, 60.0, mission)
+    assert code == 0, out
+    assert [a["accepted"] for a in answers] == [True, True], answers
+    assert "failsafe_hold: holding up to 60 s for a ground mission" in out, out
+    assert "mission complete" in out and "without a ground mission" not in out, out
+    modes, service = _events(log)
+    seq = [(a, b) for _t, a, b, _r in modes]
+    i = seq.index(("aerial", "failsafe_hold"))
+    assert seq[i + 1:] == [("failsafe_hold", "aerial"), ("aerial", "landing")], modes
+    assert "ground mission 'after-hold' accepted" in modes[i + 1][3]
+    assert modes[-1][3] == "mission complete"
+    assert [k for _t, k, _d in service] == ["hold_wait"]  # never timed out
+    diags = [(d.kind, d.detail) for _t, _s, d in read_log(log, topics={"/out/diag"})
+             if d.kind.startswith("mission_")]
+    assert diags and diags[-1][0] == "mission_accepted" and "in failsafe_hold" in diags[-1][1]
+    # flown: over the last hover's final second the vehicle is at the mission's target
+    # (a 0.5 m leg away from the hold), not where it held
+    t_land = modes[-1][0]
+    p = _truth_at(truth, t_land - 1_000_000_000, t_land)
+    assert len(p) > 0
+    assert np.linalg.norm(p - TARGET, axis=1).max() < 0.1, p[[0, -1]]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_a_hold_without_a_ground_mission_lands_after_hold_wait_s(tmp_path):
+    out, code, answers, log, truth = _fly(tmp_path, 3.0, None)
+    assert code == 0, out
+    assert answers[0]["accepted"] is True, answers
+    assert "held 3 s in failsafe_hold without a ground mission: landing" in out, out
+    assert "mission complete" not in out, out
+    modes, service = _events(log)
+    seq = [(a, b) for _t, a, b, _r in modes]
+    i = seq.index(("aerial", "failsafe_hold"))
+    assert seq[i + 1:] == [("failsafe_hold", "landing")], modes
+    assert "without a ground mission" in modes[-1][3]
+    assert [k for _t, k, _d in service] == ["hold_wait", "hold_over"]
+    t_hold, t_land = modes[i][0], modes[-1][0]
+    # it waited in the hold (a loaded host may stretch the wait, never shorten it)...
+    assert t_land - t_hold >= 3.0e9
+    # ...holding where it was (clear of nothing: the point it held at the request)
+    p = _truth_at(truth, t_hold, t_land)
+    assert np.linalg.norm(p - p[0], axis=1).max() < 0.1
