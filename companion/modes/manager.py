@@ -25,7 +25,8 @@ FAILSAFE_HOLD (the operator resumes after a hold); never on or at a surface (det
 while the estimator is lost, or while landing.
 
 FAILSAFE_HOLD is the safe state off a surface: the aerial controller holds a point clear of it,
-the mission is abandoned, and only a land request (or PX4's pilot) ends it. FAILSAFE_ATTACHED
+the mission is abandoned, and a ground mission, a land request (the live service's, after
+`live.hold_wait_s` without a mission) or PX4's pilot ends it. FAILSAFE_ATTACHED
 keeps pressing on the surface without rolling (the wheels' friction holds it where the estimate
 cannot) until the estimator is back.
 READY streams hold-position setpoints, which PX4 needs before it accepts offboard; the mission
