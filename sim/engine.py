@@ -21,7 +21,7 @@ import numpy as np
 
 from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
-from companion.dynamics.frames import qmul, qrotate, rotmat
+from companion.dynamics.frames import qrotate, rotmat
 from companion.msgs import Header, Outputs, ServiceEvent
 from sim.arm import SimArm
 from sim.contact import Contact
@@ -130,6 +130,7 @@ class LockstepSim:
         fcu_period = 1e9 / prof.fcu.loop_hz
         veh, fcu, imu, att, mocap, arm = (self.vehicle, self.fcu, self.imu, self.att, self.mocap,
                                           self.arm)
+        veh_x = veh._x  # the vehicle's state array, read by the FCU's kernel
         bus_ns = arm.latency_ns
         # the arm (servo loops of 20 ms, its wrench through pinocchio) at the servo bus rate,
         # 250 Hz, is ample: a quarter of the cost at the physics rate
@@ -217,10 +218,9 @@ class LockstepSim:
                     sp = heapq.heappop(pending)[2]
                     fcu.set_setpoint(sp.q_wb, sp.thrust, t * 1e-9)
                 if t >= next_fcu:
-                    w = veh.w
                     n0, n1, n2 = fnoise.take(3)  # the same draws as three calls, in one
-                    gyro = (w[0] + fsig * n0, w[1] + fsig * n1, w[2] + fsig * n2)
-                    fcu.update(t * 1e-9, qmul(veh.q, att._q_err), gyro)  # att.q_est(veh)
+                    # fcu.update(t, att.q_est(veh), veh.w + fsig * n), from the state array
+                    fcu.update_plant(t * 1e-9, veh_x, att._q_err, fsig, n0, n1, n2)
                     next_fcu += fcu_period
                 if k % arm_every == 0:
                     arm_f, arm_t = arm.step_q(arm_dt, veh.q, veh.w, veh.domega_b,
