@@ -131,6 +131,7 @@ class LockstepSim:
         veh, fcu, imu, att, mocap, arm = (self.vehicle, self.fcu, self.imu, self.att, self.mocap,
                                           self.arm)
         veh_x = veh._x  # the vehicle's state array, read by the FCU's kernel
+        veh_step, u_motors = veh.step, fcu.u  # (fcu.u: the array the FCU writes in place)
         bus_ns = arm.latency_ns
         # the arm (servo loops of 20 ms, its wrench through pinocchio) at the servo bus rate,
         # 250 Hz, is ample: a quarter of the cost at the physics rate
@@ -150,6 +151,7 @@ class LockstepSim:
         next_att = att.period_ns // 2
         next_servo = arm.period_ns // 2
         next_tick = 0
+        next_mocap = mocap.next_ns
         next_fcu = 0.0
         pending: list[tuple[int, int, object]] = []  # (arrival, n, setpoint) to the FCU
         n_sp = 0
@@ -178,8 +180,9 @@ class LockstepSim:
                 if t >= next_att:
                     box.put(att.sample(t, veh))
                     next_att += att.period_ns
-                if t >= mocap.next_ns:
+                if t >= next_mocap:
                     m = mocap.sample(t, veh)
+                    next_mocap = mocap.next_ns
                     if m is not None:
                         box.put(m if faults is None else faults.mocap(m))
                 if t >= next_servo:
@@ -238,7 +241,7 @@ class LockstepSim:
                                        arm_f[2] + cf[2] + pf_w[2])
                     veh.ext_torque_b = (arm_t[0] + ct[0] + pt_b[0], arm_t[1] + ct[1] + pt_b[1],
                                         arm_t[2] + ct[2] + pt_b[2])
-                veh.step(dt, fcu.u)
+                veh_step(dt, u_motors)
             for name, column in zip(_TRACE_FIELDS, zip(*rows, strict=True), strict=False):
                 getattr(trace, name).extend(column)
         finally:
@@ -278,10 +281,10 @@ class LockstepSim:
         est = out.estimate
         dbg = out.debug
         pipe = self.pipeline
-        o = veh.body_origin_w()
+        o, vo, q = veh.origin_state()
         nan3 = _NAN3
         if self.sc.profile.planes:  # the tip is followed only where there is a surface
-            r = qrotate(veh.q, self.tip_b)
+            r = qrotate(q, self.tip_b)
             tip = (o[0] + r[0], o[1] + r[1], o[2] + r[2])
         else:
             tip = nan3
@@ -294,7 +297,7 @@ class LockstepSim:
                                           dbg.inclination_conf)
         else:
             p_ref, tip_ref, incl, conf = nan3, nan3, math.nan, math.nan
-        rows.append((t_ns * 1e-9, o, veh.body_origin_velocity_w(), veh.q, p_est, v_est, q_est,
+        rows.append((t_ns * 1e-9, o, vo, q, p_est, v_est, q_est,
                      p_ref, pipe.modes.mode, pipe.thrust.scale, tip, tip_ref, pipe.task_index,
                      self.pen_force_n, incl, conf,
                      max([abs(s.qd) for s in self.arm.servos])))

@@ -113,6 +113,20 @@ def vehicle_step(x, k, dt, u, k_motor):
     x[Q], x[Q + 1], x[Q + 2], x[Q + 3] = nw / r, nx / r, ny / r, nz / r
 
 
+@_jit
+def imu_mean(x):
+    """Vehicle.imu_average's sums: (mean specific force, mean body rate, count), the sums
+    cleared; the count 0 (and zeros) when no step has run since the last call."""
+    a = IMU_ACC
+    n = x[a + 6]
+    if n == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    r = (x[a] / n, x[a + 1] / n, x[a + 2] / n, x[a + 3] / n, x[a + 4] / n, x[a + 5] / n, n)
+    for i in range(a, a + 7):
+        x[i] = 0.0
+    return r
+
+
 # FCU state layout (`Fcu._f`)
 Q_SP, THRUST_SP, HOVER, LAST_SP, FAILSAFE = 0, 4, 5, 6, 7
 LPF = 8  # the gyro filters' (d1, d2) per axis
@@ -300,6 +314,7 @@ def warm_up() -> None:
     x, k, u = np.zeros(N_STATE), np.ones(19), np.zeros(4)
     x[Q] = 1.0
     vehicle_step(x, k, 0.001, u, 0.03)
+    imu_mean(x)
     f, c = np.zeros(N_FCU), np.ones(N_FCU_C)
     fcu_update(f, c, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     fcu_update_plant(f, c, 0.0, x, (1.0, 0.0, 0.0, 0.0), 0.1, 0.0, 0.0, 0.0)

@@ -26,6 +26,8 @@ from sim.profile import VehicleTruth
 from sim.truth import Truth
 
 DIST_STEP_S = 0.01
+_DIST_DUE = DIST_STEP_S - 1e-12  # a draw when the time since the last reaches this
+_vehicle_step, _imu_mean = K.vehicle_step, K.imu_mean
 
 # Quad-X in FLU body axes, PX4 motor numbering; spin +1 = reaction torque along +z_b.
 _DIRS = ((1.0, -1.0, 1.0), (-1.0, 1.0, 1.0), (1.0, 1.0, -1.0), (-1.0, -1.0, -1.0))
@@ -55,6 +57,8 @@ class Vehicle:
         self.m = truth.mass_kg
         self.ixx, self.iyy, self.izz = truth.inertia_kgm2
         self.cx, self.cy, self.cz = truth.com_b
+        self._com = (self.cx, self.cy, self.cz)
+        self._com_neg = (-self.cx, -self.cy, -self.cz)  # the origin from the CoM
         self.tmax = truth.rotor_max_thrust_n
         self.tau_m = truth.motor_tau_s
         self.drag = truth.rotor_drag_n_per_mps
@@ -129,18 +133,26 @@ class Vehicle:
 
     # ---------------------------------------------------------------- what sensors see
     def body_origin_w(self) -> tuple[float, float, float]:
-        c = qrotate(self.q, (self.cx, self.cy, self.cz))
-        p = self.p
+        q, p = self.q, self.p
+        c = qrotate(q, self._com)
         return (p[0] - c[0], p[1] - c[1], p[2] - c[2])
 
     def body_origin_velocity_w(self) -> tuple[float, float, float]:
-        wx, wy, wz = self.w
+        return self.origin_state()[1]
+
+    def origin_state(self) -> tuple[tuple, tuple, tuple]:
+        """(body_origin_w(), body_origin_velocity_w(), q) from one read of the state."""
+        c = self._xs
+        if c is None:
+            c = self._xs = self._x[:K.N_READ].tolist()
+        q = (c[K.Q], c[K.Q + 1], c[K.Q + 2], c[K.Q + 3])
+        r = qrotate(q, self._com)
+        o = (c[K.P] - r[0], c[K.P + 1] - r[1], c[K.P + 2] - r[2])
+        wx, wy, wz = c[K.W], c[K.W + 1], c[K.W + 2]
         # v_origin = v_com + w x (origin - com), in world
-        r = (-self.cx, -self.cy, -self.cz)
-        wr = (wy * r[2] - wz * r[1], wz * r[0] - wx * r[2], wx * r[1] - wy * r[0])
-        d = qrotate(self.q, wr)
-        v = self.v
-        return (v[0] + d[0], v[1] + d[1], v[2] + d[2])
+        rx, ry, rz = self._com_neg
+        d = qrotate(q, (wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx))
+        return o, (c[K.V] + d[0], c[K.V + 1] + d[1], c[K.V + 2] + d[2]), q
 
     def hold_still(self) -> None:
         """On the stand (before arming, after disarming): no motion, the IMU reads gravity."""
@@ -160,14 +172,10 @@ class Vehicle:
         publishes their averages, so a 250 Hz vibration (here: servo goals stepped at the tick
         rate) is averaged out instead of aliasing to a bias, as a 250 Hz point sample would.
         """
-        x = self._x
-        a = x[K.IMU_ACC:K.IMU_ACC + 7].tolist()
-        n = a[6]
+        f0, f1, f2, w0, w1, w2, n = _imu_mean(self._x)  # (the sums are not in the cache)
         if n == 0.0:
             return self.specific_force_b, self.w
-        out = (a[0] / n, a[1] / n, a[2] / n), (a[3] / n, a[4] / n, a[5] / n)
-        x[K.IMU_ACC:K.IMU_ACC + 7] = 0.0  # not in the cache
-        return out
+        return (f0, f1, f2), (w0, w1, w2)
 
     def thrust_n(self) -> float:
         return self.tmax * sum(s * s for s in self.s)
@@ -191,11 +199,13 @@ class Vehicle:
         if dt != self._dt:  # the physics step is fixed: the exponentials once
             self._dt = dt
             self._k_motor = 1.0 - math.exp(-dt / self.tau_m)
-        self._dist_t += dt
-        if self._dist_t >= DIST_STEP_S - 1e-12:
-            h, self._dist_t = self._dist_t, 0.0
+        h = self._dist_t + dt
+        if h >= _DIST_DUE:
+            self._dist_t = 0.0
             self._disturbance(h)
+        else:
+            self._dist_t = h
         if type(u) is not np.ndarray:
             u = np.asarray(u, dtype=float)
-        K.vehicle_step(self._x, self._karr, dt, u, self._k_motor)
+        _vehicle_step(self._x, self._karr, dt, u, self._k_motor)
         self._xs = None
