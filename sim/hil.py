@@ -31,6 +31,7 @@ same loop, the servo emulator in its own thread.
 from __future__ import annotations
 
 import asyncio
+import gc
 import math
 import signal
 import time
@@ -215,6 +216,11 @@ class HilSim:
         await self.natnet.start()
         if self.servo is not None:
             self.servo.start()
+        # setup is done: keep the collector off what lives for the whole run (numba's objects,
+        # ~90k since the plant's kernels are compiled, made a full collection a 30-70 ms stall
+        # of the real-time loop), as the service does (companion/service/runtime.py)
+        gc.collect()
+        gc.freeze()
         mono = time.monotonic_ns
         self.t0_ns = t0 = mono()
         self._next_fcu = 0.0

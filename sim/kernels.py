@@ -19,7 +19,9 @@ import math
 import numba as nb
 import numpy as np
 
-_jit = nb.njit(cache=True, nogil=True, error_model="numpy")
+# the GIL held: each call is a microsecond, and releasing it would let the real-time HIL
+# simulator's other threads (MAVLink, servo bus) take it for a switch interval (5 ms) at every step
+_jit = nb.njit(cache=True, error_model="numpy")
 
 # Vehicle state layout (`Vehicle._x`): what the sensors and the arm read after every step first
 P, V, W, Q = 0, 3, 6, 9  # CoM position (world), velocity, body rate (body), q_wb
