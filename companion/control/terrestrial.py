@@ -292,8 +292,7 @@ class TerrestrialController:
         self.prev_ev: Vec3 | None = None
         self.dev_lp: list[float] = [0.0, 0.0, 0.0]
         self.alpha_sp: float | None = None  # heading setpoint sent (rate limited)
-        self.alpha_law = 0.0  # eq. 17 integrated
-        self.q_prev: float | None = None
+        self.alpha_law = 0.0  # eq. 17 (closed form)
         self.travel_w: Vec3 | None = None  # the reference's last direction of motion (unit)
         self.saturated = False
         self.a_cmd_w: Vec3 = (0.0, 0.0, 0.0)
@@ -348,19 +347,12 @@ class TerrestrialController:
         if self.alpha_sp is None:
             self.alpha_sp = self.alpha_law = alpha
         # the LOS point: on the reference, ahead along its motion by los_lookahead_s of it but
-        # at least los_min_lead_m. Where the reference stops to roll back (a lens' top and
-        # bottom; the end of a roll) the point jumps in one tick from ahead of the vehicle to
-        # behind it, and the line to it turns by what re-aims the vehicle's back at it: that
-        # turn is taken once (mod pi, K = 1), not K times. Without the floor the point would
-        # sweep round the vehicle through the tracking error, and K times that sweep of ~pi
-        # would leave the heading (K - 1) pi off (58 deg on a wall)
+        # at least los_min_lead_m (where the reference stops to roll back, a lens' top and
+        # bottom, it jumps from ahead of the vehicle to behind it with the motion's direction)
         v_in = _in_plane(ref.v_w, n)
         speed = math.sqrt(_dot(v_in, v_in))
-        reversed_ = False
         if speed > 1e-3:
-            travel = tuple(x / speed for x in v_in)
-            reversed_ = self.travel_w is not None and _dot(travel, self.travel_w) < 0.0
-            self.travel_w = travel
+            self.travel_w = tuple(x / speed for x in v_in)
         if self.travel_w is None:
             lead = tuple(c.los_lookahead_s * x for x in ref.v_w)
         else:
@@ -377,11 +369,15 @@ class TerrestrialController:
                    ref.v_w[2] * ref.a_w[0] - ref.v_w[0] * ref.a_w[2],
                    ref.v_w[0] * ref.a_w[1] - ref.v_w[1] * ref.a_w[0])
             w_ref = _dot(vxa, n) / vd2
-        if q is not None and self.q_prev is not None:
-            # eq. 17, plus (1 - K) w_ref so that a steady turn needs no heading error
-            self.alpha_law = _wrap(self.alpha_law
-                                   + (1.0 if reversed_ else k) * _wrap_line(q - self.q_prev)
-                                   + c.turn_rate_ff * (1.0 - k) * w_ref * dt)
+        if q is not None and self.travel_w is not None:
+            # eq. 17 plus (1 - K) w_ref, integrated in closed form: alpha = theta + K (q - theta)
+            # with theta the reference's direction of motion (d theta/dt = w_ref). Pure
+            # pursuit for K = 1; the constant of integration is the one that puts the heading
+            # on the path when the vehicle is on it. Summing the increments instead (session
+            # 4) let every held, clipped or reversed tick leave its part in that constant: on
+            # the 30 deg slope it grew to ~20 deg and the vehicle crabbed 8 cm off the lens
+            theta = in_plane_angle(surface, self.travel_w)
+            self.alpha_law = _wrap(theta + k * _wrap_line(q - theta))
         # lead for PX4's yaw lag, then the rate limit -- on the output only, so that clipped
         # noise never accumulates in the law's state (it would random-walk)
         goal = _wrap(self.alpha_law + c.yaw_lag_s * w_ref)
@@ -396,7 +392,6 @@ class TerrestrialController:
             goal = _wrap(centre + max(-half, min(half, _wrap(goal - centre))))
         lim = c.max_heading_rate_radps * dt
         self.alpha_sp = _wrap(self.alpha_sp + max(-lim, min(lim, _wrap(goal - self.alpha_sp))))
-        self.q_prev = q
 
         # ---- eqs. 18-19 in the measured rolling frame
         f_arm = (_dot(arm_force_w, x_r), _dot(arm_force_w, y_r), _dot(arm_force_w, n))

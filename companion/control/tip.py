@@ -77,6 +77,10 @@ class TipConfig:
                                 "much further up and down than the tip (the arm reaches ~0.17 m "
                                 "along the heading but only ~0.10 m across it), so a smaller "
                                 "heading gives the same width")
+    lens_heading_rate_radps: float = param(0.7, "rad/s", 0.05, 5.0,
+                                           "the lens turns the vehicle's heading at most this "
+                                           "fast (below terrestrial.max_heading_rate_radps: "
+                                           "room to correct)")
     max_heading_deg: float = param(30.0, "deg", 0.0, 90.0,
                                    "drawing on a surface: the vehicle's path keeps its heading "
                                    "within this of the uphill direction (on a wall, a sideways "

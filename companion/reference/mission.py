@@ -10,11 +10,12 @@ named surface. In flight the vehicle follows it at the wheel radius plus `aerial
 the surface, facing it. On the surface the vehicle is a unicycle whose heading must stay within
 `max_heading_deg` of uphill (on a wall, a sideways heading hangs the weight on the wheels' side
 friction: mg / mu_s = 39 N of normal force, 0.9 of the maximum thrust). Its path narrows the
-tip's across coordinate y to a lens, y_v = sign(y) min(|y|, L(z)), L = A (1 - (z/h)^2)^2 on the
-figure's half height h, and stretches its uphill coordinate, z_v = k z (`tip.lens_stretch`; the
-arm reaches ~0.17 m along the heading, only ~0.10 m across it): vertical tangents at the top and
-bottom (the vehicle stops and rolls back without turning), slope dy_v/dz_v at most
-8 A / (3 sqrt(3) k h), which sets A from the heading limit. The arm covers the rest, y - y_v
+tip's across coordinate y to a lens, y_v = sign(y) min(|y|, L(z)) on the figure's half height h,
+and stretches its uphill coordinate, z_v = k z (`tip.lens_stretch`; the arm reaches ~0.17 m along
+the heading, only ~0.10 m across it). L is integrated from a heading profile over the tip's
+angle: 0 at the top and bottom (vertical tangents: the vehicle stops and rolls back without
+turning), ramped at `tip.lens_heading_rate_radps` to the heading limit, held, and ramped through 0
+at the middle (`_Lens`). The arm covers the rest, y - y_v
 across and z - z_v along. A stroke narrower than twice `tip.arm_across_m` (a letter's) is rolled
 straight instead: the vehicle keeps the stroke's middle across and follows it uphill and down,
 heading uphill, and the arm draws its width (a column). A drawing starts with the pen carried,
@@ -37,7 +38,7 @@ from companion.reference.trajectory import RefSample, _Circle, _Hold, _Line, fli
 
 Vec3 = tuple[float, float, float]
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
-_LENS_SLOPE = 8.0 / (3.0 * math.sqrt(3.0))  # max of |d/dx (1 - x^2)^2| on [-1, 1]
+_LENS_N = 90  # table points of the lens' width, top to middle (1 deg of the tip's angle)
 _FD_S = 0.002  # central differences of the lens path
 
 
@@ -81,24 +82,46 @@ class MissionSample:
 
 
 class _Lens:
-    """The vehicle's path on the surface for a tip path (module docstring)."""
+    """The vehicle's path on the surface for a tip circle (module docstring)."""
 
     def __init__(self, tip_seg, centre: Vec3, surf: KnownSurface, half_height: float,
-                 max_heading_rad: float, offset: Vec3, stretch: float = 1.0):
+                 max_heading_rad: float, offset: Vec3, stretch: float = 1.0,
+                 heading_rate_radps: float = 0.7):
         self.tip, self.c, self.offset = tip_seg, centre, offset
         self.up, self.across = surf.surface.uphill_w, surf.surface.across_w
         self.h = half_height
         self.k = stretch
-        self.A = math.tan(max_heading_rad) * stretch * half_height / _LENS_SLOPE
         self.duration = tip_seg.duration
+        # the heading (from uphill) as the tip goes round, phi from the top: ramped at the
+        # planned rate, omega dtheta/dphi = heading_rate, from 0 at the top and bottom (the
+        # vehicle stops and rolls back there), held at the limit, and ramped through 0 again
+        # at the middle. Its rate is constant on the ramps, the least peak rate for a given
+        # width: the tip's angle runs uniformly, so a ramp costs the same rate wherever it
+        # is. (Session 4's L = A (1 - (z/h)^2)^2 turned at 1 rad/s in the middle, twice the
+        # controller's rate limit then, and the vehicle crabbed off the lens by centimetres)
+        omega = tip_seg.v / tip_seg.r
+        ramp = min(0.25 * math.pi, omega * max_heading_rad / heading_rate_radps)
+        phi = [0.5 * math.pi * i / _LENS_N for i in range(_LENS_N + 1)]
+        theta = [max_heading_rad * min(1.0, f / ramp, (0.5 * math.pi - f) / ramp) for f in phi]
+        # L(x) for x = z / h = cos(phi), from the top (L = 0) down to the middle: the vehicle's
+        # across offset, integrated from its slope tan(theta) against its uphill motion k z
+        self.x = [math.cos(f) for f in phi]
+        self.L = [0.0]
+        for i in range(1, len(phi)):
+            dz = stretch * half_height * (self.x[i - 1] - self.x[i])
+            self.L.append(self.L[-1] + 0.5 * dz * (math.tan(theta[i]) + math.tan(theta[i - 1])))
+
+    def _width(self, x: float) -> float:
+        """L(|x|), linear between the table's points (x falls from 1 at the top to 0)."""
+        f = math.acos(min(1.0, abs(x))) * 2.0 * _LENS_N / math.pi
+        i = min(int(f), _LENS_N - 1)
+        return self.L[i] + (f - i) * (self.L[i + 1] - self.L[i])
 
     def _p(self, tau: float) -> Vec3:
         p = self.tip.at(tau)[0]
         d = (p[0] - self.c[0], p[1] - self.c[1], p[2] - self.c[2])
         z, y = _dot(d, self.up), _dot(d, self.across)
-        x = min(1.0, abs(z) / self.h)
-        lim = self.A * (1.0 - x * x) ** 2
-        y_v = math.copysign(min(abs(y), lim), y)
+        y_v = math.copysign(min(abs(y), self._width(z / self.h)), y)
         return _add(_add(_add(p, self.across, y_v - y), self.up, (self.k - 1.0) * z),
                     self.offset)
 
@@ -380,7 +403,7 @@ class Mission:
         heading = min(math.radians(tc.max_heading_deg),
                       max(0.0, band - math.radians(tc.heading_margin_deg)))
         return tip, _Lens(tip, task.center_w, surf, task.radius_m, heading,
-                          tuple(r_wh * x for x in n), tc.lens_stretch)
+                          tuple(r_wh * x for x in n), tc.lens_stretch, tc.lens_heading_rate_radps)
 
     def stroke_start_w(self, i: int) -> Vec3 | None:
         """The point on the surface under the vehicle where drawing task i starts (an attach
