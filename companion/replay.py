@@ -32,6 +32,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from array import array
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, fields
@@ -41,7 +42,7 @@ from typing import Any
 import orjson
 
 from companion.config.params import CompanionConfig
-from companion.config.schema import apply_override, load
+from companion.config.schema import apply_override, drop_unknown, load
 from companion.core.pipeline import Pipeline
 from companion.dynamics.frames import qangle
 from companion.logging import codec
@@ -196,6 +197,10 @@ def config_from_log(path: Path, overrides: Sequence[str] = ()) -> CompanionConfi
             raw = json.loads(rec["config"])
     if raw is None:
         raise ValueError(f"{path}: no config in the log's metadata")
+    dropped = drop_unknown(CompanionConfig, raw)
+    if dropped:  # an older version's log: the parameters since removed cannot act any more
+        warnings.warn(f"{path}: the log's config has parameters this version does not: "
+                      f"{', '.join(dropped)} (ignored)", stacklevel=2)
     for ov in overrides:
         apply_override(raw, ov)
     return load(CompanionConfig, raw)

@@ -98,6 +98,29 @@ def apply_override(data: dict, assignment: str) -> None:
     node[leaf] = yaml.safe_load(raw)
 
 
+def drop_unknown(cls: type, data: Any, prefix: str = "") -> list[str]:
+    """Remove from `data` (in place) the keys `cls` does not have, through its sections and
+    lists; returns their dotted names. For a log's config written by another version (a
+    parameter since removed): the rest still loads, and what was dropped can be said."""
+    if not isinstance(data, dict):
+        return []
+    hints = _hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    dropped = []
+    for key in list(data):
+        f = fields.get(key)
+        path = _join(prefix, key)
+        if f is None:
+            del data[key]
+            dropped.append(path)
+        elif f.metadata.get("section"):
+            dropped += drop_unknown(hints[key], data[key], path)
+        elif "items" in f.metadata and isinstance(data[key], list):
+            for i, v in enumerate(data[key]):
+                dropped += drop_unknown(f.metadata["items"], v, f"{path}[{i}]")
+    return dropped
+
+
 def _load(cls: type, data: Any, prefix: str, problems: list[str]) -> Any:
     if not isinstance(data, Mapping):
         problems.append(f"{prefix or '<root>'}: expected a mapping, got {_show(data)}")

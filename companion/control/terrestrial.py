@@ -9,19 +9,20 @@ What is implemented, law by law, and where it departs from the paper's text:
   K_d,p multiplies dP_e/dt = V_d - V (exact, no differencing); K_d,v a low-passed difference of
   V_e. ^rA_x,d is the x_r row of R_w^r applied to A'_d (eq. 16c), x_r from the *measured* heading:
   the rotor force acts in the frame the vehicle is in now.
-- Eq. 17: dalpha/dt = K dq/dt, integrated as alpha_law += K wrap(q_k - q_k-1) (mod pi), with q
-  the LOS angle measured in the surface plane from the same axis as alpha (on the floor: from
-  x_w, the paper's definition). The LOS target is the reference point `los_lookahead_s` ahead on
-  the reference (p_d + T v_d), at least `los_min_lead_m`: to the reference point itself the LOS
-  is undefined when the tracking is good. Within `los_min_dist_m` the law is held and the LOS
-  re-latched (no jump). Where the reference reverses, its LOS point jumps behind the vehicle
-  and that one turn is taken with K = 1 (what we changed, and why: at the update). The law is
-  invariant to q -> q + pi, so it steers the same rolling forward or backward; it starts at the
-  measured heading. Two additions, both zero on a straight reference: (1 - K) w_ref with w_ref
-  the reference's turn rate (pure eq. 17 with K != 1 cannot follow a steady turn: the heading
-  error to the LOS drifts at (K - 1) w; with it a circle needs no error), and a lead
-  `yaw_lag_s` * w_ref for PX4's yaw lag. The rate limit acts on the output only (clipping the
-  law's noisy increments would make its state random-walk).
+- Eq. 17: dalpha/dt = K dq/dt, with q the LOS angle measured in the surface plane from the same
+  axis as alpha (on the floor: from x_w, the paper's definition). The LOS target is the reference
+  point `los_lookahead_s` ahead on the reference (p_d + T v_d), at least `los_min_lead_m`: to the
+  reference point itself the LOS is undefined when the tracking is good. Within `los_min_dist_m`
+  the heading is held. What we changed: pure eq. 17 with K != 1 cannot follow a steady turn (the
+  heading error to the LOS drifts at (K - 1) w), so the reference's turn rate is added,
+  dalpha/dt = K dq/dt + (1 - K) dtheta/dt with theta the reference's direction of motion, and
+  that is integrated in closed form, alpha = theta + K wrap(q - theta) (mod pi): pure pursuit
+  for K = 1, and on the path the heading is the path's. Summing the increments instead left the
+  constant of integration to every held, rate-limited or reversed tick, and it drifted (20 deg,
+  8 cm off the lens on the 30 deg slope). The law is invariant to q -> q + pi, so it steers the
+  same rolling forward or backward, and where the reference reverses (theta and the LOS point
+  jump by pi together) it does not jump. Plus a lead `yaw_lag_s` * w_ref for PX4's yaw lag; the
+  rate limit acts on the output.
 - Eq. 17b, unit of gamma: RADIANS (K = 1.105 on the floor, 1.320 on a wall). Test:
   tests/unit/test_terrestrial.py::test_eq17b_unit_from_the_closed_loop -- a unicycle with PX4's
   yaw loop (P 2.8 1/s, 50 ms rate lag, 20 ms delay) and 0.2 mm position noise tracking the 0.15 m
@@ -107,9 +108,6 @@ class TerrestrialConfig:
                                   "(where the reference stops and reverses)")
     los_min_dist_m: float = param(0.01, "m", 1e-4, 1.0,
                                   "hold the heading while the LOS target is closer than this")
-    turn_rate_ff: float = param(1.0, "", 0.0, 1.0,
-                                "weight of the reference turn-rate term (1 - K) w_ref added to "
-                                "eq. 17 (0 = the paper's law alone)")
     yaw_lag_s: float = param(0.357, "s", 0.0, 2.0,
                              "lead of the heading setpoint on the reference turn rate, for "
                              "PX4's yaw lag (1/MC_YAW_P); 0 = off")

@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from companion.config.params import CompanionConfig
-from companion.config.schema import ConfigError, describe, load, load_file, to_dict
+from companion.config.schema import ConfigError, describe, drop_unknown, load, load_file, to_dict
 from sim.profile import SimProfile, load_profile
 
 
@@ -74,3 +74,15 @@ def test_not_yaml_is_refused(tmp_path):
     f.write_text("tick_hz: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_file(CompanionConfig, f)
+
+
+def test_a_removed_parameter_in_an_old_logs_config_is_dropped_and_named():
+    raw = to_dict(CompanionConfig())
+    raw["terrestrial"]["turn_rate_ff"] = 1.0  # a parameter an older version had
+    raw["surfaces"] = [{"name": "wall", "point_w": [1, 0, 1], "inclination_deg": 90,
+                        "azimuth_deg": 180, "old_key": 3}]
+    with pytest.raises(ConfigError):
+        load(CompanionConfig, raw)
+    assert drop_unknown(CompanionConfig, raw) == ["terrestrial.turn_rate_ff",
+                                                  "surfaces[0].old_key"]
+    assert load(CompanionConfig, raw).surfaces[0].name == "wall"

@@ -89,27 +89,41 @@ def test_eq17b_and_eq18_in_radians(deg, k, f):
 
 
 @pytest.mark.parametrize("gamma", [0.0, 90 * DEG])
-def test_eq17_heading_rate_is_k_times_the_los_rate(gamma):
-    ctl = _quiet(max_heading_rate_radps=10.0, los_min_dist_m=0.005)
+def test_eq17_in_closed_form_heads_along_the_path_plus_k_times_the_los_error(gamma):
+    """alpha = theta + K (q - theta): on the path the path's heading, off it K times the LOS
+    angle's departure (so dalpha = K dq at a fixed path direction, eq. 17); held inside
+    los_min_dist; a reversal of the reference (theta and q jump by pi) turns nothing."""
+    ctl = _quiet(max_heading_rate_radps=100.0, los_min_dist_m=0.005, yaw_lag_s=0.0)
     s = Surface(gamma, 0.3)
-    x_r, y_r, _ = rolling_axes(s, 0.2)
     q = attitude_on_surface(s, 0.2, 0.5)
-    k = k_los(ctl.cfg, gamma)  # dt = 0.1 s: the rate limit allows 1 rad a step
+    k = k_los(ctl.cfg, gamma)
+    lead = ctl.cfg.los_min_lead_m  # 0.1 m/s x los_lookahead_s 0.5 s = 0.05 m: the minimum
 
-    def at(a, b):  # a point a along x_r and b along the axle
-        return RefSample(tuple(a * x_r[i] + b * y_r[i] for i in range(3)), Z, Z, 0.0, 0)
+    def ref_to(target_ab, theta, speed=0.1):
+        """The reference moving along heading theta whose LOS point is target_ab (a along
+        x_r(0.2), b along its axle) from the vehicle at the origin."""
+        x_r, y_r, _ = rolling_axes(s, 0.2)
+        d = rolling_axes(s, theta)[0]
+        p = tuple(target_ab[0] * x_r[i] + target_ab[1] * y_r[i] - lead * d[i]
+                  for i in range(3))
+        return RefSample(p, tuple(speed * x for x in d), Z, 0.0, 0)
 
-    _, _, i0 = ctl.update(0.1, Z, Z, q, at(1.0, 0.0), s)  # latch: q = alpha
+    _, _, i0 = ctl.update(0.1, Z, Z, q, ref_to((1.0, 0.0), 0.2), s)  # on the path's line
     assert i0.alpha_sp_rad == pytest.approx(0.2) and i0.los_rad == pytest.approx(0.2)
-    _, _, i1 = ctl.update(0.1, Z, Z, q, at(1.0, 0.1), s)
+    _, _, i1 = ctl.update(0.1, Z, Z, q, ref_to((1.0, 0.1), 0.2), s)
     assert i1.alpha_sp_rad == pytest.approx(0.2 + k * math.atan(0.1))
-    # inside los_min_dist the heading is held, and re-latching does not jump
-    _, _, i2 = ctl.update(0.1, Z, Z, q, at(0.001, 0.003), s)
-    assert math.isnan(i2.los_rad) and i2.alpha_sp_rad == pytest.approx(i1.alpha_sp_rad)
-    _, _, i3 = ctl.update(0.1, Z, Z, q, at(0.0, 1.0), s)
-    assert i3.alpha_sp_rad == pytest.approx(i1.alpha_sp_rad)
-    _, _, i4 = ctl.update(0.1, Z, Z, q, at(-0.2, 1.0), s)
-    assert i4.alpha_sp_rad == pytest.approx(i1.alpha_sp_rad + k * math.atan(0.2))
+    _, _, i2 = ctl.update(0.1, Z, Z, q, ref_to((1.0, 0.2), 0.2), s)
+    assert i2.alpha_sp_rad - i1.alpha_sp_rad == pytest.approx(
+        k * (math.atan(0.2) - math.atan(0.1)))  # eq. 17
+    # the path turned by 0.3 with the LOS point: alpha follows it, one for one
+    _, _, i3 = ctl.update(0.1, Z, Z, q, ref_to((1.0, math.tan(0.3)), 0.5), s)
+    assert i3.alpha_sp_rad == pytest.approx(0.5)
+    # inside los_min_dist the heading is held
+    _, _, i4 = ctl.update(0.1, Z, Z, q, ref_to((0.001, 0.003), 0.5), s)
+    assert math.isnan(i4.los_rad) and i4.alpha_sp_rad == pytest.approx(i3.alpha_sp_rad)
+    # the reference reverses: its motion and the LOS point behind the vehicle, the same line
+    _, _, i5 = ctl.update(0.1, Z, Z, q, ref_to((-1.0, -math.tan(0.3)), 0.5 + math.pi), s)
+    assert i5.alpha_sp_rad == pytest.approx(0.5)
 
 
 def test_eq19_on_the_floor_pitch_from_the_forward_acceleration():
@@ -284,14 +298,15 @@ def test_eq17b_unit_from_the_closed_loop(deg):
 def test_eq17_a_reversing_reference_re_aims_the_back_once(side):
     """The reference rolls ahead along the heading line, stops and rolls back (a lens' bottom),
     the vehicle 2-3 cm beside it. Through the reversal the LOS point jumps from ahead of the
-    vehicle to behind it: the heading turns by the angle that re-aims the vehicle's back at it
-    (once, not K times), so it leaves the line by the LOS angle of the lateral error and no
-    more -- the sweep through the error K times would leave it (K - 1) pi off."""
-    ctl = _quiet(max_heading_rate_radps=10.0)
+    vehicle to behind it: the heading goes from K times the LOS angle of the lateral error on
+    one side of the line to K times it on the other, and never further (summing eq. 17's
+    increments through the jump would sweep it round by K pi)."""
+    ctl = _quiet(max_heading_rate_radps=10.0, yaw_lag_s=0.0)
     s = Surface(90 * DEG, 0.3)
     a0 = 0.1
     x_r, y_r, _ = rolling_axes(s, a0)
     q = attitude_on_surface(s, a0, 0.5)
+    k = k_los(ctl.cfg, s.gamma_rad)
     lead = ctl.cfg.los_min_lead_m
     alphas = []
     for j in range(60):
@@ -302,6 +317,7 @@ def test_eq17_a_reversing_reference_re_aims_the_back_once(side):
         alphas.append(info.alpha_sp_rad)
     # ahead: the line to the point a lead ahead and `side` across; behind: the mirror one
     los = math.atan2(side, max(ctl.cfg.los_lookahead_s * 0.1, lead))
-    turned = [_wrap_line(a - alphas[0]) for a in alphas]
-    assert max(abs(t) for t in turned) <= 2.0 * abs(los) + 1e-6
-    assert turned[-1] == pytest.approx(-2.0 * los, abs=0.02)
+    turned = [_wrap_line(a - a0) for a in alphas]
+    assert max(abs(t) for t in turned) <= k * abs(los) + 1e-6
+    assert turned[25] == pytest.approx(k * los, abs=1e-6)
+    assert turned[-1] == pytest.approx(-k * los, abs=1e-6)
