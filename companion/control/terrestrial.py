@@ -111,10 +111,11 @@ class TerrestrialConfig:
     yaw_lag_s: float = param(0.357, "s", 0.0, 2.0,
                              "lead of the heading setpoint on the reference turn rate, for "
                              "PX4's yaw lag (1/MC_YAW_P); 0 = off")
-    max_heading_rate_radps: float = param(0.5, "rad/s", 0.01, 10.0,
+    max_heading_rate_radps: float = param(1.0, "rad/s", 0.01, 10.0,
                                           "limit of the heading setpoint's rate (the normal "
                                           "force a heading needs on a slope follows it: PX4 "
-                                          "must pitch in time)")
+                                          "must pitch in time); above the lens' planned "
+                                          "tip.lens_heading_rate_radps, room to correct")
     heading_band_deg: float = param(40.0, "deg", 0.0, 90.0,
                                     "on a slope, the heading setpoint stays within this of "
                                     "uphill or downhill (a sideways heading hangs the weight "
