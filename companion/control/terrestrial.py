@@ -372,13 +372,12 @@ class TerrestrialController:
             # eq. 17 plus (1 - K) w_ref, integrated in closed form: alpha = theta + K (q - theta)
             # with theta the reference's direction of motion (d theta/dt = w_ref). Pure
             # pursuit for K = 1; the constant of integration is the one that puts the heading
-            # on the path when the vehicle is on it. Summing the increments instead (session
-            # 4) let every held, clipped or reversed tick leave its part in that constant: on
-            # the 30 deg slope it grew to ~20 deg and the vehicle crabbed 8 cm off the lens
+            # on the path when the vehicle is on it. Summing the increments instead let every
+            # held, clipped or reversed tick leave its part in that constant: on the 30 deg
+            # slope it grew to ~20 deg and the vehicle crabbed 8 cm off the lens
             theta = in_plane_angle(surface, self.travel_w)
             self.alpha_law = _wrap(theta + k * _wrap_line(q - theta))
-        # lead for PX4's yaw lag, then the rate limit -- on the output only, so that clipped
-        # noise never accumulates in the law's state (it would random-walk)
+        # lead for PX4's yaw lag, then the rate limit
         goal = _wrap(self.alpha_law + c.yaw_lag_s * w_ref)
         # a heading and its opposite roll the same line (the wheels go either way): turn to
         # whichever is nearer, never more than 90 deg; on a slope keep it in the band about
