@@ -13,8 +13,9 @@ What is implemented, law by law, and where it departs from the paper's text:
   axis as alpha (on the floor: from x_w, the paper's definition). The LOS target is the reference
   point `los_lookahead_s` ahead on the reference (p_d + T v_d), at least `los_min_lead_m`: to the
   reference point itself the LOS is undefined when the tracking is good. Within `los_min_dist_m`
-  the heading is held. What we changed: pure eq. 17 with K != 1 cannot follow a steady turn (the
-  heading error to the LOS drifts at (K - 1) w), so the reference's turn rate is added,
+  the heading is held, and until the reference has moved `los_min_dist_m` since it last stopped
+  (a roll of millimetres is left to the x_r loop). What we changed: pure eq. 17 with K != 1
+  cannot follow a steady turn (the heading error to the LOS drifts at (K - 1) w), so the reference's turn rate is added,
   dalpha/dt = K dq/dt + (1 - K) dtheta/dt with theta the reference's direction of motion, and
   that is integrated in closed form, alpha = theta + K wrap(q - theta) (mod pi): pure pursuit
   for K = 1, and on the path the heading is the path's. Summing the increments instead left the
@@ -171,6 +172,9 @@ class TerrestrialInfo:
     arm_torque_ff_b: Vec3  # arm torque the rotors must meet (the wheels take its x_r part)
 
 
+_REST_S = 0.1  # a reference at rest this long has stopped (a reversal passes in a tick or two)
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -293,6 +297,8 @@ class TerrestrialController:
         self.alpha_sp: float | None = None  # heading setpoint sent (rate limited)
         self.alpha_law = 0.0  # eq. 17 (closed form)
         self.travel_w: Vec3 | None = None  # the reference's last direction of motion (unit)
+        self.moved_m = 0.0  # how far the reference has moved since it last stopped
+        self.rest_s = 0.0  # how long it has been at rest
         self.saturated = False
         self.a_cmd_w: Vec3 = (0.0, 0.0, 0.0)
 
@@ -352,6 +358,16 @@ class TerrestrialController:
         speed = math.sqrt(_dot(v_in, v_in))
         if speed > 1e-3:
             self.travel_w = tuple(x / speed for x in v_in)
+            self.moved_m += speed * dt
+            self.rest_s = 0.0
+        else:
+            self.rest_s += dt
+            if self.rest_s >= _REST_S:  # stopped, not just reversing (a lens' top)
+                self.moved_m = 0.0
+        # steered once the reference has rolled los_min_dist since it last stopped: a roll of
+        # millimetres (to a stroke's start) is left to the x_r loop and the arm; turned to,
+        # it swung the heading 12 deg on the wall as the pen came down
+        moving = self.moved_m >= c.los_min_dist_m
         if self.travel_w is None:
             lead = tuple(c.los_lookahead_s * x for x in ref.v_w)
         else:
@@ -368,7 +384,7 @@ class TerrestrialController:
                    ref.v_w[2] * ref.a_w[0] - ref.v_w[0] * ref.a_w[2],
                    ref.v_w[0] * ref.a_w[1] - ref.v_w[1] * ref.a_w[0])
             w_ref = _dot(vxa, n) / vd2
-        if q is not None and self.travel_w is not None:
+        if q is not None and moving:
             # eq. 17 plus (1 - K) w_ref, integrated in closed form: alpha = theta + K (q - theta)
             # with theta the reference's direction of motion (d theta/dt = w_ref). Pure
             # pursuit for K = 1; the constant of integration is the one that puts the heading

@@ -38,7 +38,6 @@ from companion.reference.trajectory import RefSample, _Circle, _Hold, _Line, fli
 
 Vec3 = tuple[float, float, float]
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
-_LENS_N = 90  # table points of the lens' width, top to middle (1 deg of the tip's angle)
 _FD_S = 0.002  # central differences of the lens path
 
 
@@ -92,30 +91,32 @@ class _Lens:
         self.h = half_height
         self.k = stretch
         self.duration = tip_seg.duration
-        # the heading (from uphill) as the tip goes round, phi from the top: ramped at the
-        # planned rate, omega dtheta/dphi = heading_rate, from 0 at the top and bottom (the
-        # vehicle stops and rolls back there), held at the limit, and ramped through 0 again
-        # at the middle. Its rate is constant on the ramps, the least peak rate for a given
-        # width: the tip's angle runs uniformly, so a ramp costs the same rate wherever it
-        # is. (Session 4's L = A (1 - (z/h)^2)^2 turned at 1 rad/s in the middle, twice the
-        # controller's rate limit then, and the vehicle crabbed off the lens by centimetres)
+        # the slope of the vehicle's path against uphill as the tip goes round, phi from the
+        # top: ramped linearly in phi from 0 at the top and bottom (the vehicle stops and rolls
+        # back there) to tan(max heading), held, and ramped through 0 again at the middle. The
+        # tip's angle runs uniformly, so a ramp costs the same heading rate wherever it is:
+        # the least peak rate for the width. (Session 4's L = A (1 - (z/h)^2)^2 turned at
+        # 1 rad/s in the middle, twice the controller's rate limit then, and the vehicle
+        # crabbed off the lens by centimetres)
         omega = tip_seg.v / tip_seg.r
-        ramp = min(0.25 * math.pi, omega * max_heading_rad / heading_rate_radps)
-        phi = [0.5 * math.pi * i / _LENS_N for i in range(_LENS_N + 1)]
-        theta = [max_heading_rad * min(1.0, f / ramp, (0.5 * math.pi - f) / ramp) for f in phi]
-        # L(x) for x = z / h = cos(phi), from the top (L = 0) down to the middle: the vehicle's
-        # across offset, integrated from its slope tan(theta) against its uphill motion k z
-        self.x = [math.cos(f) for f in phi]
-        self.L = [0.0]
-        for i in range(1, len(phi)):
-            dz = stretch * half_height * (self.x[i - 1] - self.x[i])
-            self.L.append(self.L[-1] + 0.5 * dz * (math.tan(theta[i]) + math.tan(theta[i - 1])))
+        sm = math.tan(max_heading_rad)
+        r = min(0.25 * math.pi, omega * sm / heading_rate_radps)  # dtheta/dt <= omega ds/dphi
+        mid = 0.5 * math.pi
+        self.pieces = ((0.0, r, 0.0, sm / r), (r, mid - r, sm, 0.0), (mid - r, mid, sm, -sm / r))
 
     def _width(self, x: float) -> float:
-        """L(|x|), linear between the table's points (x falls from 1 at the top to 0)."""
-        f = math.acos(min(1.0, abs(x))) * 2.0 * _LENS_N / math.pi
-        i = min(int(f), _LENS_N - 1)
-        return self.L[i] + (f - i) * (self.L[i + 1] - self.L[i])
+        """L at x = z / h: the slope integrated against the vehicle's uphill motion k z,
+        k h int_0^phi s(u) sin u du with phi = acos |x|, in closed form on each linear piece
+        s = s0 + m (u - u0) (the integrand's antiderivative is m sin u - s cos u)."""
+        phi = math.acos(min(1.0, abs(x)))
+        total = 0.0
+        for u0, u1, s0, m in self.pieces:
+            if phi <= u0:
+                break
+            u1 = min(phi, u1)
+            total += (m * math.sin(u1) - (s0 + m * (u1 - u0)) * math.cos(u1)
+                      - m * math.sin(u0) + s0 * math.cos(u0))
+        return self.k * self.h * total
 
     def _p(self, tau: float) -> Vec3:
         p = self.tip.at(tau)[0]
