@@ -138,18 +138,25 @@ def test_drawing_on_the_wall_keeps_the_heading_and_leaves_the_rest_to_the_arm():
     m.start_next(0.0, (0.0, 0.0, 1.0))
     m.start_next(0.0, (0.83, 0.0, 1.15))
     lim = math.tan(math.radians(cfg.tip.max_heading_deg))
-    worst = 0.0
+    worst, rate, prev = 0.0, 0.0, None
     t = 0.0
     while t < m.t_end:
         s = m.sample(t)
         v, tip = s.ref.v_w, s.tip[0]
         if math.hypot(v[1], v[2]) > 1e-3:
             assert abs(v[1]) <= lim * abs(v[2]) * 1.02 + 1e-4  # the lens' slope
+            heading = math.atan(v[1] / v[2]) if v[2] else math.copysign(math.pi / 2, v[1])
+            if prev is not None:  # the heading's line turns at the planned rate at most
+                rate = max(rate, abs(heading - prev) / 0.02)
+            prev = heading
+        else:
+            prev = None
         assert s.ref.p_w[0] == pytest.approx(1.0 - cfg.terrestrial.wheel_radius_m)
         assert math.hypot(tip[1], tip[2] - 1.0) == pytest.approx(0.15, abs=1e-9)
         worst = max(worst, abs(tip[1] - s.ref.p_w[1]))
         t += 0.02
     assert 0.05 < worst < 0.1  # the arm's share: inside its reach across the body
+    assert 0.6 * cfg.tip.lens_heading_rate_radps < rate <= 1.02 * cfg.tip.lens_heading_rate_radps
 
 
 def _wall_circle(k: float, head: float):
