@@ -13,17 +13,17 @@ What is implemented, law by law, and where it departs from the paper's text:
   axis as alpha (on the floor: from x_w, the paper's definition). The LOS target is the reference
   point `los_lookahead_s` ahead on the reference (p_d + T v_d), at least `los_min_lead_m`: to the
   reference point itself the LOS is undefined when the tracking is good. Within `los_min_dist_m`
-  the heading is held, and until the reference has moved `los_min_dist_m` since it last stopped
-  (a roll of millimetres is left to the x_r loop). What we changed: pure eq. 17 with K != 1
-  cannot follow a steady turn (the heading error to the LOS drifts at (K - 1) w), so the reference's turn rate is added,
-  dalpha/dt = K dq/dt + (1 - K) dtheta/dt with theta the reference's direction of motion, and
-  that is integrated in closed form, alpha = theta + K wrap(q - theta) (mod pi): pure pursuit
-  for K = 1, and on the path the heading is the path's. Summing the increments instead left the
-  constant of integration to every held, rate-limited or reversed tick, and it drifted (20 deg,
-  8 cm off the lens on the 30 deg slope). The law is invariant to q -> q + pi, so it steers the
-  same rolling forward or backward, and where the reference reverses (theta and the LOS point
-  jump by pi together) it does not jump. Plus a lead `yaw_lag_s` * w_ref for PX4's yaw lag; the
-  rate limit acts on the output.
+  the heading is held, and until the reference has moved `los_min_dist_m` since it last stopped (a
+  roll of millimetres is left to the x_r loop). What we changed: pure eq. 17 with K != 1 cannot
+  follow a steady turn (the heading error to the LOS drifts at (K - 1) w), so the reference's turn
+  rate is added, dalpha/dt = K dq/dt + (1 - K) dtheta/dt with theta the reference's direction of
+  motion, and that is integrated in closed form, alpha = theta + K wrap(q - theta) (mod pi): pure
+  pursuit for K = 1, and on the path the heading is the path's. Summing the increments instead
+  left the constant of integration to every held, rate-limited or reversed tick, and it drifted
+  (20 deg, 8 cm off the lens on the 30 deg slope). The law is invariant to q -> q + pi, so it
+  steers the same rolling forward or backward, and where the reference reverses (theta and the LOS
+  point jump by pi together) it does not jump. Plus a lead `yaw_lag_s` * w_ref for PX4's yaw lag;
+  the rate limit acts on the output.
 - Eq. 17b, unit of gamma: RADIANS (K = 1.105 on the floor, 1.320 on a wall). Test:
   tests/unit/test_terrestrial.py::test_eq17b_unit_from_the_closed_loop -- a unicycle with PX4's
   yaw loop (P 2.8 1/s, 50 ms rate lag, 20 ms delay) and 0.2 mm position noise tracking the 0.15 m
@@ -109,14 +109,20 @@ class TerrestrialConfig:
                                   "(where the reference stops and reverses)")
     los_min_dist_m: float = param(0.01, "m", 1e-4, 1.0,
                                   "hold the heading while the LOS target is closer than this")
-    yaw_lag_s: float = param(0.357, "s", 0.0, 2.0,
+    yaw_lag_s: float = param(0.0, "s", 0.0, 2.0,
                              "lead of the heading setpoint on the reference turn rate, for "
-                             "PX4's yaw lag (1/MC_YAW_P); 0 = off")
+                             "PX4's yaw lag (1/MC_YAW_P = 0.357 s); 0 = off, the default: with "
+                             "the closed-form eq. 17 the LOS point's lead is enough, and 0.357 "
+                             "overshot the lens' turns (circle-incline-30 max tip error 1.25 -> "
+                             "0.27 cm on seed 2)")
     max_heading_rate_radps: float = param(1.0, "rad/s", 0.01, 10.0,
-                                          "limit of the heading setpoint's rate (the normal "
-                                          "force a heading needs on a slope follows it: PX4 "
-                                          "must pitch in time); above the lens' planned "
-                                          "tip.lens_heading_rate_radps, room to correct")
+                                          "limit of the heading setpoint's rate on the floor "
+                                          "(linear in the inclination to the wall's below)")
+    max_heading_rate_wall_radps: float = param(0.5, "rad/s", 0.01, 10.0,
+                                               "... and on a wall: there a turn swings the "
+                                               "weight onto the side friction, the pressing "
+                                               "that needs lags in PX4's pitch (at 1 rad/s "
+                                               "the wheels slid sideways on a letter's pen-down)")
     heading_band_deg: float = param(40.0, "deg", 0.0, 90.0,
                                     "on a slope, the heading setpoint stays within this of "
                                     "uphill or downhill (a sideways heading hangs the weight "
@@ -191,6 +197,13 @@ def _dot(a: Vec3, b: Vec3) -> float:
 def _in_plane(a: Vec3, n: Vec3) -> Vec3:
     k = _dot(a, n)
     return (a[0] - k * n[0], a[1] - k * n[1], a[2] - k * n[2])
+
+
+def heading_rate_limit(cfg: TerrestrialConfig, gamma_rad: float) -> float:
+    """The heading setpoint's rate limit on a surface of inclination gamma (rad/s)."""
+    f = min(1.0, max(0.0, gamma_rad / (0.5 * math.pi)))
+    return cfg.max_heading_rate_radps + f * (cfg.max_heading_rate_wall_radps
+                                             - cfg.max_heading_rate_radps)
 
 
 def k_los(cfg: TerrestrialConfig, gamma_rad: float) -> float:
@@ -404,7 +417,7 @@ class TerrestrialController:
             centre = 0.0 if abs(self.alpha_sp) <= 0.5 * math.pi else math.pi
             half = feasible_heading_rad(c, gamma, m, g, self.u_max, _dot(arm_force_w, n))
             goal = _wrap(centre + max(-half, min(half, _wrap(goal - centre))))
-        lim = c.max_heading_rate_radps * dt
+        lim = heading_rate_limit(c, gamma) * dt
         self.alpha_sp = _wrap(self.alpha_sp + max(-lim, min(lim, _wrap(goal - self.alpha_sp))))
 
         # ---- eqs. 18-19 in the measured rolling frame

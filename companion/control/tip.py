@@ -72,15 +72,15 @@ class TipConfig:
                                         "while tracking, the arm's spare (4th) degree of "
                                         "freedom moves joints 2-4 away from their limits this "
                                         "fast from a limit (0: off; ArmModel.centring_step)")
-    lens_stretch: float = param(1.0, "", 1.0, 3.0,
+    lens_stretch: float = param(1.25, "", 1.0, 3.0,
                                 "the lens' height over the figure's: the vehicle rolls this "
                                 "much further up and down than the tip (the arm reaches ~0.17 m "
                                 "along the heading but only ~0.10 m across it), so a smaller "
                                 "heading gives the same width")
-    lens_heading_rate_radps: float = param(0.7, "rad/s", 0.05, 5.0,
-                                           "the lens turns the vehicle's heading at most this "
-                                           "fast (below terrestrial.max_heading_rate_radps: "
-                                           "room to correct)")
+    lens_rate_frac: float = param(0.7, "", 0.05, 1.0,
+                                  "the lens turns the vehicle's heading at most this fraction "
+                                  "of the controller's rate limit on its surface (the rest is "
+                                  "room to correct)")
     max_heading_deg: float = param(30.0, "deg", 0.0, 90.0,
                                    "drawing on a surface: the vehicle's path keeps its heading "
                                    "within this of the uphill direction (on a wall, a sideways "

@@ -9,18 +9,18 @@ Drawing (whole-body split, see companion/control/tip.py): the task's path is the
 named surface. In flight the vehicle follows it at the wheel radius plus `aerial_standoff_m` off
 the surface, facing it. On the surface the vehicle is a unicycle whose heading must stay within
 `max_heading_deg` of uphill (on a wall, a sideways heading hangs the weight on the wheels' side
-friction: mg / mu_s = 39 N of normal force, 0.9 of the maximum thrust). Its path narrows the
-tip's across coordinate y to a lens, y_v = sign(y) min(|y|, L(z)) on the figure's half height h,
-and stretches its uphill coordinate, z_v = k z (`tip.lens_stretch`; the arm reaches ~0.17 m along
-the heading, only ~0.10 m across it). L is integrated from a heading profile over the tip's
-angle: 0 at the top and bottom (vertical tangents: the vehicle stops and rolls back without
-turning), ramped at `tip.lens_heading_rate_radps` to the heading limit, held, and ramped through 0
-at the middle (`_Lens`). The arm covers the rest, y - y_v
-across and z - z_v along. A stroke narrower than twice `tip.arm_across_m` (a letter's) is rolled
-straight instead: the vehicle keeps the stroke's middle across and follows it uphill and down,
-heading uphill, and the arm draws its width (a column). A drawing starts with the pen carried,
-lifted off the surface, from under the vehicle to the stroke's start. An `attach` right before
-a drawing aims at where that drawing's vehicle path starts.
+friction: mg / mu_s = 39 N of normal force, 0.9 of the maximum thrust). Its path narrows the tip's
+across coordinate y to a lens, y_v = sign(y) min(|y|, L(z)) on the figure's half height h, and
+stretches its uphill coordinate, z_v = k z (`tip.lens_stretch`; the arm reaches ~0.17 m along the
+heading, only ~0.10 m across it). L is integrated from a heading profile over the tip's angle: 0 at
+the top and bottom (vertical tangents: the vehicle stops and rolls back without turning), ramped at
+`tip.lens_rate_frac` of the controller's rate limit to the heading limit, held, and ramped through
+0 at the middle (`_Lens`). The arm covers the rest, y - y_v across and z - z_v along. A stroke
+narrower than twice `tip.arm_across_m` (a letter's) is rolled straight instead: the vehicle keeps
+the stroke's middle across and follows it uphill and down, heading uphill, and the arm draws its
+width (a column). A drawing starts with the pen carried, lifted off the surface, from under the
+vehicle to the stroke's start. An `attach` right before a drawing aims at where that drawing's
+vehicle path starts.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 from companion.config.params import CompanionConfig, SurfaceConfig, Task
 from companion.config.schema import ConfigError
-from companion.control.terrestrial import feasible_heading_rad
+from companion.control.terrestrial import feasible_heading_rad, heading_rate_limit
 from companion.core.frozen import frozen_slots
 from companion.dynamics.rolling import Surface
 from companion.reference.trajectory import RefSample, _Circle, _Hold, _Line, flight_segments
@@ -404,7 +404,8 @@ class Mission:
         heading = min(math.radians(tc.max_heading_deg),
                       max(0.0, band - math.radians(tc.heading_margin_deg)))
         return tip, _Lens(tip, task.center_w, surf, task.radius_m, heading,
-                          tuple(r_wh * x for x in n), tc.lens_stretch, tc.lens_heading_rate_radps)
+                          tuple(r_wh * x for x in n), tc.lens_stretch,
+                          tc.lens_rate_frac * heading_rate_limit(tr, surf.surface.gamma_rad))
 
     def stroke_start_w(self, i: int) -> Vec3 | None:
         """The point on the surface under the vehicle where drawing task i starts (an attach

@@ -142,6 +142,9 @@ def test_drawing_on_the_wall_keeps_the_heading_and_leaves_the_rest_to_the_arm():
     t = 0.0
     while t < m.t_end:
         s = m.sample(t)
+        t += 0.02
+        if s.tip is None or not s.drawing:  # rolling to the lens' start, the pen-down
+            continue
         v, tip = s.ref.v_w, s.tip[0]
         if math.hypot(v[1], v[2]) > 1e-3:
             assert abs(v[1]) <= lim * abs(v[2]) * 1.02 + 1e-4  # the lens' slope
@@ -154,9 +157,9 @@ def test_drawing_on_the_wall_keeps_the_heading_and_leaves_the_rest_to_the_arm():
         assert s.ref.p_w[0] == pytest.approx(1.0 - cfg.terrestrial.wheel_radius_m)
         assert math.hypot(tip[1], tip[2] - 1.0) == pytest.approx(0.15, abs=1e-9)
         worst = max(worst, abs(tip[1] - s.ref.p_w[1]))
-        t += 0.02
     assert 0.05 < worst < 0.1  # the arm's share: inside its reach across the body
-    assert 0.6 * cfg.tip.lens_heading_rate_radps < rate <= 1.02 * cfg.tip.lens_heading_rate_radps
+    planned = cfg.tip.lens_rate_frac * cfg.terrestrial.max_heading_rate_wall_radps
+    assert 0.6 * planned < rate <= 1.02 * planned
 
 
 def _wall_circle(k: float, head: float):

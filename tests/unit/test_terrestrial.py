@@ -29,7 +29,8 @@ DEG = math.pi / 180
 
 def _ctl(**kw):
     """The paper's law alone: no heading band, the rate limit these cases were worked for."""
-    kw = {"heading_band_deg": 90.0, "max_heading_rate_radps": 1.5} | kw
+    kw = {"heading_band_deg": 90.0, "max_heading_rate_radps": 1.5,
+          "max_heading_rate_wall_radps": 1.5} | kw
     return TerrestrialController(TerrestrialConfig(**kw), VehicleModel())
 
 
@@ -93,7 +94,8 @@ def test_eq17_in_closed_form_heads_along_the_path_plus_k_times_the_los_error(gam
     """alpha = theta + K (q - theta): on the path the path's heading, off it K times the LOS
     angle's departure (so dalpha = K dq at a fixed path direction, eq. 17); held inside
     los_min_dist; a reversal of the reference (theta and q jump by pi) turns nothing."""
-    ctl = _quiet(max_heading_rate_radps=100.0, los_min_dist_m=0.005, yaw_lag_s=0.0)
+    ctl = _quiet(max_heading_rate_radps=100.0, max_heading_rate_wall_radps=100.0,
+                 los_min_dist_m=0.005)
     s = Surface(gamma, 0.3)
     q = attitude_on_surface(s, 0.2, 0.5)
     k = k_los(ctl.cfg, gamma)
@@ -250,11 +252,11 @@ def test_solver_root_choice_and_continuity():
     assert e.saturated and e.thrust == pytest.approx(14.0) and e.shortfall > 5.0
 
 
-def _circle_error(slope, gamma, seconds=30.0, dt=0.01, seed=1):
+def _circle_error(slope, gamma, seconds=30.0, dt=0.01, seed=1, **kw):
     """Unicycle on the surface: the heading follows the setpoint through PX4's yaw loop
     (P 2.8 1/s, 200 deg/s, a 50 ms rate lag, 20 ms delay), the speed integrates ^rA_x,d,
     positions carry 0.2 mm noise. Returns the worst distance from the circle after 5 s."""
-    ctl = _ctl(k_los_slope=slope)
+    ctl = _ctl(k_los_slope=slope, **kw)
     rnd = random.Random(seed)
     s = Surface(gamma, 0.0)
     u, v = s.uphill_w, s.across_w
@@ -290,8 +292,11 @@ def _circle_error(slope, gamma, seconds=30.0, dt=0.01, seed=1):
 @pytest.mark.parametrize("deg", [30, 90])
 def test_eq17b_unit_from_the_closed_loop(deg):
     # the decision of the module docstring: gamma in rad keeps the circle, in degrees it is lost
-    assert _circle_error(0.137, deg * DEG) < 0.002
-    assert _circle_error(0.137 * 180 / math.pi, deg * DEG) > 0.02
+    # (a steady circle, so with the turn-rate lead for PX4's yaw lag: without it the heading
+    # lags 14 deg and the circle is held ~1 cm off)
+    lead = {"yaw_lag_s": 0.357}
+    assert _circle_error(0.137, deg * DEG, **lead) < 0.002
+    assert _circle_error(0.137 * 180 / math.pi, deg * DEG, **lead) > 0.02
 
 
 @pytest.mark.parametrize("side", [0.02, -0.03])
@@ -301,7 +306,7 @@ def test_eq17_a_reversing_reference_re_aims_the_back_once(side):
     vehicle to behind it: the heading goes from K times the LOS angle of the lateral error on
     one side of the line to K times it on the other, and never further (summing eq. 17's
     increments through the jump would sweep it round by K pi)."""
-    ctl = _quiet(max_heading_rate_radps=10.0, yaw_lag_s=0.0)
+    ctl = _quiet(max_heading_rate_radps=10.0, max_heading_rate_wall_radps=10.0)
     s = Surface(90 * DEG, 0.3)
     a0 = 0.1
     x_r, y_r, _ = rolling_axes(s, a0)
