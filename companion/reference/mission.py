@@ -99,8 +99,11 @@ class _Lens:
         # 1 rad/s in the middle, twice the controller's rate limit then, and the vehicle
         # crabbed off the lens by centimetres)
         omega = tip_seg.v / tip_seg.r
+        # dtheta/dt <= omega ds/dphi = omega s_max / r; the ramps fill the quarter at most,
+        # beyond that the rate caps the slope
         sm = math.tan(max_heading_rad)
-        r = min(0.25 * math.pi, omega * sm / heading_rate_radps)  # dtheta/dt <= omega ds/dphi
+        r = min(0.25 * math.pi, omega * sm / heading_rate_radps)
+        sm = min(sm, heading_rate_radps * r / omega)
         mid = 0.5 * math.pi
         self.pieces = ((0.0, r, 0.0, sm / r), (r, mid - r, sm, 0.0), (mid - r, mid, sm, -sm / r))
 
