@@ -68,9 +68,10 @@ def test_mhe_estimates_a_slope_it_is_not_told_and_the_circle_is_drawn_on_it():
     # drawing: the pen's friction in the force balance, the plane of the rolled path fused
     assert m["inclination_err_deg"] < 1.0 and m["inclination_settle_s"] < 0.5
     assert m["inclination_adopted_err_deg"] < 1.0
-    # a regression bound, not the goal (max < 1 cm): the lens leaves the arm little
-    # margin across the body and the vehicle's sideways tracking eats it (see the README)
-    assert m["strokes_drawn"] == 1 and m["tip_error_avg_m"] < 0.012
+    # the bound (max < 1 cm) on this seed (0.35 cm measured; two of ten seeds still
+    # lose the heading at the band's edge, see the README)
+    assert m["strokes_drawn"] == 1 and m["tip_error_avg_m"] < 0.003
+    assert m["tip_error_max_m"] < 0.01
 
 
 @pytest.mark.parametrize("name, overrides, settle_s", [
@@ -82,6 +83,8 @@ def test_mhe_estimates_a_slope_and_a_wall_it_is_not_told(name, overrides, settle
     _, m = _run(name, 0, overrides)
     assert m["strokes_drawn"] == 1
     assert m["inclination_err_deg"] < 1.0 and m["inclination_settle_s"] < settle_s
+    if name == "circle-incline-30":  # the bound, max < 0.8 cm (all ten seeds < 0.35)
+        assert m["tip_error_max_m"] < 0.008
 
 
 def test_mhe_in_the_loop_on_a_known_slope():
@@ -94,4 +97,4 @@ def test_letters_every_stroke_drawn_with_clean_switches():
     r, m = _run("letters-icral", 0)
     assert m["strokes_drawn"] == m["strokes_planned"] == 10
     assert not any(e.mode.startswith("failsafe") for e in r.events)
-    assert m["tip_error_avg_m"] < 0.006
+    assert m["tip_error_avg_m"] < 0.006 and m["tip_error_max_m"] < 0.01
