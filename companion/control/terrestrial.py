@@ -123,6 +123,10 @@ class TerrestrialConfig:
                                                "weight onto the side friction, the pressing "
                                                "that needs lags in PX4's pitch (at 1 rad/s "
                                                "the wheels slid sideways on a letter's pen-down)")
+    press_lead_s: float = param(0.3, "s", 0.0, 2.0,
+                                "the wheels press for the side load at the heading the setpoint "
+                                "turns to within this (PX4's pitch, and so the pressing, lags "
+                                "the turn)")
     heading_band_deg: float = param(40.0, "deg", 0.0, 90.0,
                                     "on a slope, the heading setpoint stays within this of "
                                     "uphill or downhill (a sideways heading hangs the weight "
@@ -417,8 +421,12 @@ class TerrestrialController:
             centre = 0.0 if abs(self.alpha_sp) <= 0.5 * math.pi else math.pi
             half = feasible_heading_rad(c, gamma, m, g, self.u_max, _dot(arm_force_w, n))
             goal = _wrap(centre + max(-half, min(half, _wrap(goal - centre))))
-        lim = heading_rate_limit(c, gamma) * dt
+        rate = heading_rate_limit(c, gamma)
+        lim = rate * dt
         self.alpha_sp = _wrap(self.alpha_sp + max(-lim, min(lim, _wrap(goal - self.alpha_sp))))
+        # where the setpoint will be press_lead_s on, turning towards its goal
+        lead = rate * c.press_lead_s
+        alpha_ahead = _wrap(self.alpha_sp + max(-lead, min(lead, _wrap(goal - self.alpha_sp))))
 
         # ---- eqs. 18-19 in the measured rolling frame
         f_arm = (_dot(arm_force_w, x_r), _dot(arm_force_w, y_r), _dot(arm_force_w, n))
@@ -427,11 +435,13 @@ class TerrestrialController:
         a0 = m * a_x + m * g * math.cos(alpha) * math.sin(gamma) + f_wh - f_arm[0]
         n0 = m * g * math.cos(gamma) - f_arm[2]
         lateral = -m * g * y_r[2] + f_arm[1]  # what the wheels' side friction must hold
-        # ... and what it will have to hold at the heading being turned to: the pressing needs
-        # PX4's pitch, which lags the heading; pressing ahead of the turn keeps the wheels
-        # from sliding sideways while it catches up
-        y_sp = rolling_axes(surface, self.alpha_sp)[1]
-        lateral = max(abs(lateral), abs(-m * g * y_sp[2] + f_arm[1]))
+        # ... and what it will have to hold at the headings being turned to: the pressing
+        # needs PX4's pitch, which lags the heading; pressing ahead of the turn keeps the
+        # wheels from sliding sideways while it catches up (pressed for the setpoint alone,
+        # they slid 20 cm on the 60 deg slope as a turn away from uphill began)
+        for a in (self.alpha_sp, alpha_ahead):
+            y_a = rolling_axes(surface, a)[1]
+            lateral = max(abs(lateral), abs(-m * g * y_a[2] + f_arm[1]))
         x_r_b = qrotate_inv(q_wb, x_r)
         tau_x = _dot(arm_torque_b, x_r_b)  # carried by the wheels (eq. 12, 4th row)
         f_req = max(c.min_normal_force_n, min_normal_n,
