@@ -95,14 +95,14 @@ class _Lens:
         # top: ramped linearly in phi from 0 at the top and bottom (the vehicle stops and rolls
         # back there) to tan(max heading), held, and ramped through 0 again at the middle. The
         # tip's angle runs uniformly, so a ramp costs the same heading rate wherever it is:
-        # the least peak rate for the width. (Session 4's L = A (1 - (z/h)^2)^2 turned at
+        # the least peak rate for the width. (The earlier L = A (1 - (z/h)^2)^2 turned at
         # 1 rad/s in the middle, twice the controller's rate limit then, and the vehicle
         # crabbed off the lens by centimetres)
         omega = tip_seg.v / tip_seg.r
         # dtheta/dt <= omega ds/dphi = omega s_max / r; the ramps fill the quarter at most,
         # beyond that the rate caps the slope
         sm = math.tan(max_heading_rad)
-        r = min(0.25 * math.pi, omega * sm / heading_rate_radps)
+        r = max(1e-9, min(0.25 * math.pi, omega * sm / heading_rate_radps))  # > 0: no heading
         sm = min(sm, heading_rate_radps * r / omega)
         mid = 0.5 * math.pi
         self.pieces = ((0.0, r, 0.0, sm / r), (r, mid - r, sm, 0.0), (mid - r, mid, sm, -sm / r))
