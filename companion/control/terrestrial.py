@@ -46,7 +46,9 @@ What is implemented, law by law, and where it departs from the paper's text:
   (on steep surfaces F_z = m g cos g - F_n < 0: the thrust presses into the wall). The larger
   root is never used: on a floor it points the thrust into the ground.
 - Contact requirements (eq. 12): F_n >= max(min_normal_force_n, |lateral load| / (mu_s * use),
-  |arm torque about x_r| / l) -- the last keeps both wheels loaded (eq. 12, 4th row).
+  |arm torque about x_r| / l) -- the last keeps both wheels loaded (eq. 12, 4th row). The lateral
+  load is the largest of the measured heading's, the setpoint's and that of the heading the
+  setpoint turns to within `press_lead_s`: the pressing follows PX4's pitch, which lags the turn.
 - When eq. 18's ||F|| cannot meet them and the x_r force at once -- always on a wall heading up,
   where the tangential component alone must carry the weight, and eq. 18 gives 0.70 mg --
   `thrust_policy = "raise"` (default) raises ||F|| to the least thrust that meets them all;
