@@ -146,7 +146,9 @@ class Pipeline:
                                         # settling, the push lags the pitch into the plan
                                         self._pressing_n if self.modes.mode == modes.TERRESTRIAL
                                         else 0.0,
-                                        geometry_ok=healthy and self._surface_trusted(surf))
+                                        geometry_ok=healthy,
+                                        gap_slack_m=0.0 if self._surface_trusted(surf)
+                                        else self.cfg.contact.prior_gap_slack_m)
         self._note(events, self.modes.update(
             t_ns, healthy, self.last_fcu, in_contact=touch is not None and touch.in_contact,
             thrust_exhausted=self._exhausted(t_ns), settle_s=self.cfg.contact.settle_s))
@@ -388,7 +390,7 @@ class Pipeline:
         self.mission.surfaces[surf.name] = est  # the next tasks are planned on it
 
     def _surface_trusted(self, surf: KnownSurface) -> bool:
-        """Told, or estimated by the MHE (a prior plane says little about the gap)."""
+        """Told, or estimated by the MHE (a prior plane places the gap within centimetres)."""
         return self._known_inclination(surf.name) or self.mission.surfaces[surf.name] is not \
             self.mission.priors[surf.name]
 

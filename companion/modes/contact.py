@@ -45,6 +45,12 @@ class ContactConfig:
                                       "long without contact")
     gap_on_m: float = param(0.004, "m", 0.0, 0.05, "rim gap under which contact may be declared")
     gap_off_m: float = param(0.015, "m", 0.001, 0.2, "rim gap over which contact is lost")
+    prior_gap_slack_m: float = param(0.1, "m", 0.0, 1.0,
+                                     "on a surface known only by a prior (inclination not told, "
+                                     "not yet estimated) the rims' gap to the prior plane counts "
+                                     "with this slack: the prior's tilt misplaces the plane by "
+                                     "centimetres, and the force balance alone once took a 0.9 N "
+                                     "reading in free air, 0.8 m off the wall, for contact")
     force_on_n: float = param(0.5, "N", 0.0, 20.0,
                               "normal push (force balance) over which contact may be declared")
     force_off_n: float = param(-0.5, "N", -20.0, 20.0,
@@ -108,10 +114,11 @@ class ContactMonitor:
     def update(self, t_ns: int, dt: float, p_w: Vec3, q_wb: Quat, n_w: Vec3, point_w: Vec3,
                specific_force_b: Vec3, mass_kg: float, thrust_n: float,
                arm_force_w: Vec3, pressing_n: float = 0.0,
-               geometry_ok: bool = True) -> ContactState:
+               geometry_ok: bool = True, gap_slack_m: float = 0.0) -> ContactState:
         """`pressing_n`: the normal force the controller presses with (0 off the surface).
         `geometry_ok` False (the estimator coasting without mocap): the pose drifts, so the
-        gap is not evidence; the force balance alone keeps the contact."""
+        gap is not evidence; the force balance alone keeps the contact. `gap_slack_m`: how far
+        the plane itself may be off (a prior's), added to both gap thresholds."""
         c = self.cfg
         s_w = qrotate(q_wb, specific_force_b)
         z_w = qrotate(q_wb, (0.0, 0.0, 1.0))
@@ -126,11 +133,11 @@ class ContactMonitor:
         if not geometry_ok:  # only the force balance can tell
             self.gap_m = math.nan
         if self.in_contact:
-            agree = (self.gap_m <= c.gap_off_m or not geometry_ok) and self.push_n >= max(
-                c.force_off_n, c.lost_push_frac * pressing_n)
+            near = self.gap_m <= c.gap_off_m + gap_slack_m or not geometry_ok
+            agree = near and self.push_n >= max(c.force_off_n, c.lost_push_frac * pressing_n)
             hold = c.lost_s
         else:
-            agree = not ((self.gap_m <= c.gap_on_m or not geometry_ok)
+            agree = not ((self.gap_m <= c.gap_on_m + gap_slack_m or not geometry_ok)
                          and self.push_n >= c.force_on_n)
             hold = c.confirm_s
         if agree:

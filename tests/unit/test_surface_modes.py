@@ -81,7 +81,8 @@ def test_rim_gap_closed_form():
     assert rim_gap_m((0.8, 0.0, 1.0), yawed, n, point, 0.17, 0.24) == pytest.approx(expect)
 
 
-def _monitor_run(gap_m: float, push_n: float, seconds: float, mon: ContactMonitor) -> bool:
+def _monitor_run(gap_m: float, push_n: float, seconds: float, mon: ContactMonitor,
+                 **kw) -> bool:
     """Feed the monitor a vehicle at `gap_m` from a floor, the surface pushing `push_n`."""
     m, thrust = 2.2, 2.2 * 9.8 - push_n
     t = getattr(mon, "_t", 0)
@@ -90,7 +91,7 @@ def _monitor_run(gap_m: float, push_n: float, seconds: float, mon: ContactMonito
         # level on a floor (n = z): the IMU reads (thrust + push) / m
         mon.update(t, 0.004, (0.0, 0.0, 0.17 + gap_m), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0),
                    (0.0, 0.0, 0.0), (0.0, 0.0, (thrust + push_n) / m), m, thrust,
-                   (0.0, 0.0, 0.0))
+                   (0.0, 0.0, 0.0), **kw)
     mon._t = t
     return mon.in_contact
 
@@ -103,6 +104,19 @@ def test_contact_needs_both_witnesses_and_has_hysteresis():
     assert _monitor_run(0.001, 3.0, 0.5, mon)
     assert _monitor_run(0.008, 3.0, 0.5, mon)  # inside the wider band: still in contact
     assert not _monitor_run(0.03, 3.0, 0.5, mon)
+
+
+def test_a_prior_plane_bounds_the_gap_loosely_and_a_coasting_pose_not_at_all():
+    """Before the MHE has estimated a surface it was not told, its prior plane may be
+    centimetres off: the gap counts with prior_gap_slack_m. A push read far from the plane
+    (a thrust model error in free air, 0.8 m off the wall) is no contact."""
+    cfg = load(ContactConfig, {})
+    slack = {"gap_slack_m": cfg.prior_gap_slack_m}
+    mon = ContactMonitor(cfg, 0.17, 0.24)
+    assert not _monitor_run(0.5, 0.9, 0.5, mon, **slack)
+    assert _monitor_run(0.06, 3.0, 0.5, mon, **slack)  # the prior's tilt: still the surface
+    mon = ContactMonitor(cfg, 0.17, 0.24)  # coasting: the force balance alone
+    assert _monitor_run(0.5, 0.9, 0.5, mon, geometry_ok=False)
 
 
 def _cfg(mission):
