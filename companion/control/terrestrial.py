@@ -191,6 +191,11 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _turn_towards(a: float, goal: float, step: float) -> float:
+    """The heading a turned towards goal, the shorter way, by at most step."""
+    return _wrap(a + max(-step, min(step, _wrap(goal - a))))
+
+
 def _wrap_line(a: float) -> float:
     """An angle between lines (mod pi), in [-pi/2, pi/2)."""
     return (a + 0.5 * math.pi) % math.pi - 0.5 * math.pi
@@ -424,11 +429,9 @@ class TerrestrialController:
             half = feasible_heading_rad(c, gamma, m, g, self.u_max, _dot(arm_force_w, n))
             goal = _wrap(centre + max(-half, min(half, _wrap(goal - centre))))
         rate = heading_rate_limit(c, gamma)
-        lim = rate * dt
-        self.alpha_sp = _wrap(self.alpha_sp + max(-lim, min(lim, _wrap(goal - self.alpha_sp))))
+        self.alpha_sp = _turn_towards(self.alpha_sp, goal, rate * dt)
         # where the setpoint will be press_lead_s on, turning towards its goal
-        lead = rate * c.press_lead_s
-        alpha_ahead = _wrap(self.alpha_sp + max(-lead, min(lead, _wrap(goal - self.alpha_sp))))
+        alpha_ahead = _turn_towards(self.alpha_sp, goal, rate * c.press_lead_s)
 
         # ---- eqs. 18-19 in the measured rolling frame
         f_arm = (_dot(arm_force_w, x_r), _dot(arm_force_w, y_r), _dot(arm_force_w, n))

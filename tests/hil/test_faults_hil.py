@@ -16,7 +16,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -27,7 +26,7 @@ import pytest
 
 from companion.logging.reader import is_complete, read_log
 from sim.hil_metrics import skip_unless_real_time
-from sim.peers import free_udp_ports
+from sim.peers import start_serve
 
 ARM_Q = (1.0, 0.6, -0.5, 0.4)  # the mission's arm goal (start and safe pose: 1.5708, 0, 0, 0)
 SAFE_Q = (1.5708, 0.0, 0.0, 0.0)
@@ -79,28 +78,6 @@ class Flight:
         return self.truth["arm_q"][min(i, len(self.truth["t_ns"]) - 1)]
 
 
-def _sim_serve(tmp_path: Path, mission: str, *extra: str):
-    px4, cmd, data = free_udp_ports(3)
-    link = str(tmp_path / "servo")
-    truth = tmp_path / "truth.npz"
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "sim", "serve", "--scenario", "nominal-hover", "--seed", "2",
-         "--set", mission, "--px4-url", f"udpout:127.0.0.1:{px4}",
-         "--natnet-command-port", str(cmd), "--natnet-data-port", str(data),
-         "--servo-link", link, "--duration", "120", "--truth", str(truth), *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 30
-    while not os.path.exists(link):  # the peer is up once its pty link exists
-        assert sim.poll() is None, sim.stdout.read()
-        assert time.monotonic() < deadline, "sim serve did not come up"
-        time.sleep(0.1)
-    svc = [sys.executable, "-m", "companion.cli", "run", "--config", "configs/hil.yaml",
-           "--set", mission, "--set", f"live.px4.url=udpin:127.0.0.1:{px4}",
-           "--set", f"live.mocap.command_port={cmd}", "--set", f"live.mocap.data_port={data}",
-           "--set", f"live.servo.port={link}", "--set", "live.land_wait_s=0.5"]
-    return sim, svc, truth
-
-
 def _finish(sim, truth: Path) -> tuple[str, dict]:
     sim.terminate()
     out, _ = sim.communicate(timeout=30)
@@ -115,7 +92,7 @@ def fly(tmp_path: Path, mission: str, faults=(), *, log: Path | None = None,
     """One dry run. `signals`: SIGTERMs sent that many s after the service says it flies;
     `actions`: (s after that, callable) run then."""
     extra = [a for f in faults for a in ("--fault", f)]
-    sim, cmd, truth = _sim_serve(tmp_path, mission, *extra)
+    sim, cmd, truth = start_serve(tmp_path, "nominal-hover", 2, mission, 120, *extra)
     log = log or tmp_path / "run.mcap"
     cmd += [a for s in service_set for a in ("--set", s)] + ["--log", str(log)]
     try:
@@ -421,7 +398,7 @@ def test_a_service_restarted_mid_air_leaves_px4s_failsafe_alone_and_lands_it(tmp
     logs why, hands PX4 a landing and leaves the disarm to PX4's land detector."""
     from sim.peers.px4_peer import MAIN_AUTO, MAIN_OFFBOARD, SUB_LAND
 
-    sim, cmd, truth = _sim_serve(tmp_path, SHORT)
+    sim, cmd, truth = start_serve(tmp_path, "nominal-hover", 2, SHORT, 120)
     first, second = tmp_path / "flight-1.mcap", tmp_path / "flight-2.mcap"
     try:
         svc = subprocess.Popen(cmd + ["--log", str(first)], stdout=subprocess.PIPE,

@@ -12,7 +12,6 @@
 import shutil
 import socket
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -24,7 +23,7 @@ import pytest
 from companion.adapters.zenoh import build_config, keys, open_session
 from companion.logging.reader import read_log
 from sim.hil_metrics import skip_unless_real_time
-from sim.peers import free_udp_ports
+from sim.peers import start_serve
 
 ROOT = Path(__file__).resolve().parents[2]
 ZCONF = ROOT / "configs" / "zenoh"
@@ -86,34 +85,19 @@ def _fly(tmp_path, hold_wait_s: float, mission: dict | None):
     for name in ("robot-peer.json5", "ground.json5"):
         shutil.copy(ZCONF / name, tmp_path)
     (tmp_path / "credentials.txt").write_text(f"gcs:{PASSWORD}\n")
-    px4, cmd, data = free_udp_ports(3)
     with socket.socket() as s:  # a free TCP port for the robot's Zenoh listener
         s.bind(("127.0.0.1", 0))
         ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-    link, truth, log = str(tmp_path / "servo"), tmp_path / "truth.npz", tmp_path / "run.mcap"
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "sim", "serve", "--scenario", "nominal-hover", "--seed", "1",
-         "--set", MISSION, "--px4-url", f"udpout:127.0.0.1:{px4}",
-         "--natnet-command-port", str(cmd), "--natnet-data-port", str(data),
-         "--servo-link", link, "--duration", "120", "--truth", str(truth)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    log = tmp_path / "run.mcap"
+    sim, run, truth = start_serve(tmp_path, "nominal-hover", 1, MISSION, 120)
     svc = ground = None
     answers = []
     try:
-        deadline = time.monotonic() + 30
-        while not Path(link).exists():  # the peer is up once its pty link exists
-            assert sim.poll() is None, sim.stdout.read()
-            assert time.monotonic() < deadline, "sim serve did not come up"
-            time.sleep(0.1)
         svc = subprocess.Popen(
-            [sys.executable, "-m", "companion.cli", "run", "--config", "configs/hil.yaml",
-             "--set", MISSION, "--set", f"live.px4.url=udpin:127.0.0.1:{px4}",
-             "--set", f"live.mocap.command_port={cmd}", "--set", f"live.mocap.data_port={data}",
-             "--set", f"live.servo.port={link}", "--set", "live.land_wait_s=0.5",
-             "--set", f"live.hold_wait_s={hold_wait_s}",
-             "--set", "live.ground.enabled=true",
-             "--set", f"live.ground.zenoh_config={tmp_path / 'robot-peer.json5'}",
-             "--set", f"live.ground.listen=[{ep}]", "--log", str(log)],
+            run + ["--set", f"live.hold_wait_s={hold_wait_s}",
+                   "--set", "live.ground.enabled=true",
+                   "--set", f"live.ground.zenoh_config={tmp_path / 'robot-peer.json5'}",
+                   "--set", f"live.ground.listen=[{ep}]", "--log", str(log)],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         ground = _Ground(tmp_path, ep, svc)
         ground.wait_mode("aerial", 60, svc)
