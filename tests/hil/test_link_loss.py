@@ -10,44 +10,24 @@ peer really going silent on the wire (`sim serve --fault`), not a mock.
 """
 
 import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
 
 from companion.logging.reader import read_log
 from sim.hil_metrics import skip_unless_real_time
-from sim.peers import free_udp_ports
+from sim.peers import start_serve
 
 # a long hover: the faults start 4 s into the offboard flight and the mission outlives them
 MISSION = "mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 14}]"
 
 
 def _fly(tmp_path, fault: str):
-    px4, cmd, data = free_udp_ports(3)
-    link = str(tmp_path / "servo")
-    truth = tmp_path / "truth.npz"
     log = tmp_path / "run.mcap"
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "sim", "serve", "--scenario", "nominal-hover", "--seed", "1",
-         "--set", MISSION, "--px4-url", f"udpout:127.0.0.1:{px4}",
-         "--natnet-command-port", str(cmd), "--natnet-data-port", str(data),
-         "--servo-link", link, "--duration", "90", "--truth", str(truth), "--fault", fault],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    sim, run, truth = start_serve(tmp_path, "nominal-hover", 1, MISSION, 90, "--fault", fault)
     try:
-        deadline = time.monotonic() + 30
-        while not (tmp_path / "servo").exists():  # the peer is up once its pty link exists
-            assert sim.poll() is None, sim.stdout.read()
-            assert time.monotonic() < deadline, "sim serve did not come up"
-            time.sleep(0.1)
-        svc = subprocess.run(
-            [sys.executable, "-m", "companion.cli", "run", "--config", "configs/hil.yaml",
-             "--set", MISSION, "--set", f"live.px4.url=udpin:127.0.0.1:{px4}",
-             "--set", f"live.mocap.command_port={cmd}", "--set", f"live.mocap.data_port={data}",
-             "--set", f"live.servo.port={link}", "--set", "live.land_wait_s=0.5",
-             "--log", str(log)],
-            capture_output=True, text=True, timeout=120)
+        svc = subprocess.run(run + ["--log", str(log)], capture_output=True, text=True,
+                             timeout=120)
     finally:
         sim.terminate()
         out, _ = sim.communicate(timeout=30)
