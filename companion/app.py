@@ -32,8 +32,9 @@ class SimOutcome:
 
 
 def run_sim(scenario: str, seed: int = 0, overrides: list[str] = (),
-            log_path: str | Path | None = None, plot_path: str | Path | None = None
-            ) -> SimOutcome:
+            log_path: str | Path | None = None, plot_path: str | Path | None = None,
+            commands=()) -> SimOutcome:
+    """`commands`: ground commands handed to the core at their `recv_ns` (see LockstepSim)."""
     from companion.logging.writer import McapLog
     from sim.engine import LockstepSim
     from sim.metrics import compute
@@ -54,7 +55,7 @@ def run_sim(scenario: str, seed: int = 0, overrides: list[str] = (),
         }
         log = McapLog(log_path, meta, sc.companion.log, max_queue=5_000_000)
     try:
-        result = LockstepSim(sc, seed, log=log.write if log else None).run()
+        result = LockstepSim(sc, seed, log=log.write if log else None, commands=commands).run()
     finally:
         stats = log.close() if log else None
     metrics = compute(result)

@@ -4,7 +4,8 @@
       watch [TOPIC ...] [--count N]     telemetry (state, mode, health, errors) as JSON lines
       mission FILE [--append]           send tasks (YAML or JSON: a list of mission tasks, or a
                                         mapping with `mission:`); replaces the rest by default
-      land | hold [--reason R]          a mode request
+      land | hold | resume [--reason R] a mode request (resume: the mission a hold paused,
+                                        from where it stopped)
       estop [--reason R]                e-stop: the robot lands and ends the flight
 
 A command prints the robot's answer, {"accepted", "reason", ...}, and exits 0 if accepted,
@@ -52,7 +53,7 @@ def _parser() -> argparse.ArgumentParser:
     m = sub.add_parser("mission", help="send mission tasks")
     m.add_argument("file", help="YAML or JSON: a list of tasks, or a mapping with mission:")
     m.add_argument("--append", action="store_true", help="append instead of replacing")
-    for name in ("land", "hold", "estop"):
+    for name in ("land", "hold", "resume", "estop"):
         sub.add_parser(name, help=f"send {name}").add_argument("--reason", default="")
     return p
 
@@ -136,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.cmd == "watch":
             return _watch(session, k, args.topics, args.count)
-        if args.cmd in ("land", "hold"):
+        if args.cmd in ("land", "hold", "resume"):
             key, body = k["cmd/mode"], {"request": args.cmd, "reason": args.reason}
         elif args.cmd == "estop":
             key, body = k["cmd/estop"], {"reason": args.reason}

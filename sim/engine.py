@@ -14,7 +14,7 @@ import gc
 import heapq
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -22,7 +22,7 @@ import numpy as np
 from companion.core.mailbox import Mailbox
 from companion.core.pipeline import Pipeline
 from companion.dynamics.frames import qrotate, rotmat
-from companion.msgs import Header, Outputs, ServiceEvent
+from companion.msgs import Header, InputMsg, Outputs, ServiceEvent
 from sim.arm import SimArm
 from sim.contact import Contact
 from sim.faults import Faults
@@ -82,7 +82,10 @@ class RunResult:
 
 class LockstepSim:
     def __init__(self, scenario: Scenario, seed: int,
-                 log: Callable[[object, int], None] | None = None):
+                 log: Callable[[object, int], None] | None = None,
+                 commands: Sequence[InputMsg] = ()):
+        """`commands`: ground commands (mode requests, missions), each handed to the core at
+        its `recv_ns` through the mailbox, as the live service's ground link does."""
         self.sc = scenario
         self.seed = seed
         self.log = log
@@ -115,6 +118,8 @@ class LockstepSim:
         self._fcu_sigma = self.imu.g_sigma
         self.pipeline = Pipeline(scenario.companion)
         self.mailbox = Mailbox()
+        for msg in commands:  # the mailbox holds each back until its arrival time
+            self.mailbox.put(msg)
         self.faults = Faults(prof.faults)  # scripted by the scenario; none by default
         self.faults.wrap_mhe(self.pipeline.mhe, lambda: self.pipeline.last_t_ns)
         self.tick_overruns = 0

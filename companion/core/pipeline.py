@@ -32,6 +32,7 @@ from companion.estimation.mhe import ContactMhe, MheSolution
 from companion.estimation.thrust import ThrustModel
 from companion.modes import manager as modes
 from companion.modes.contact import ContactMonitor
+from companion.modes.pause import RESUME, Pause, Ramp, refuses_resume
 from companion.msgs import (
     AttitudeSample,
     AttitudeSetpoint,
@@ -49,7 +50,7 @@ from companion.msgs import (
     ServoState,
     TickRecord,
 )
-from companion.reference.mission import KnownSurface, Mission
+from companion.reference.mission import KnownSurface, Mission, MissionSample
 from companion.reference.trajectory import RefSample
 
 FAILSAFE_DESCENT_MPS = 0.3
@@ -108,6 +109,9 @@ class Pipeline:
         self._last_sp: AttitudeSetpoint | None = None  # the last setpoint that passed the guard
         self._last_jg: JointGoals | None = None
         self._commands = False  # this tick's inputs hold a mode request or mission command
+        self._pause: Pause | None = None  # what the current hold interrupted (modes/pause.py)
+        self._ramp: Ramp | None = None  # a resumed task's clock coming up to speed
+        self._healthy = False  # the last tick's estimate was healthy
 
     # ------------------------------------------------------------------------------ the tick
     def step(self, t_ns: int, inputs: Sequence[InputMsg]) -> Outputs:
@@ -131,11 +135,15 @@ class Pipeline:
         record = TickRecord.make(header=hdr, tick=self.tick, consumed=consumed)
         est = self.ekf.estimate(t_ns, hdr)
         healthy = est is not None and est.healthy
+        self._healthy = healthy
         self._watch_imu(t_ns)
         t_m = 0.0 if self.mission_t0_ns is None else (t_ns - self.mission_t0_ns) * 1e-9
         events: list[ModeEvent] = [] if not commands else [
             e for e in (self.modes.request(t_ns, m.request, m.reason)
-                        for m in inputs if isinstance(m, ModeRequest)) if e is not None]
+                        for m in inputs if isinstance(m, ModeRequest) and m.request != RESUME)
+            if e is not None]
+        for ev in events:
+            self._mark_pause(ev)
         self._run_mhe(est)
         surf = self._surface
         touch = None
@@ -155,6 +163,8 @@ class Pipeline:
         for m in inputs if commands else ():
             if isinstance(m, MissionCommand):
                 self._take_mission(t_ns, t_m, est, healthy, m, events)
+            elif isinstance(m, ModeRequest) and m.request == RESUME:
+                self._resume(t_ns, t_m, est, healthy, m, events)
         if est is None or self.modes.mode in (modes.WAIT, modes.LANDING):
             return self._outputs(hdr, None, self._joint_goals(hdr, t_m), est, None, record,
                                  events)
@@ -166,7 +176,11 @@ class Pipeline:
                 self.mission_t0_ns = t_ns
                 t_m = 0.0
                 self._next_task(t_m, est.p_w, events)
+        s_ramp = self._ramp_clock(t_m)
         sample = self._sequence(t_ns, t_m, est, events)
+        if (s_ramp < 1.0 and sample is not None and self._ramp is not None
+                and sample.task == self._ramp.task):
+            sample = self._ramped(sample, s_ramp)
         mode = self.modes.mode
         ref, tip = self._reference(mode, est, sample, t_m, events)
 
@@ -230,6 +244,7 @@ class Pipeline:
         if ev is None:
             return
         events.append(ev)
+        self._mark_pause(ev)
         if ev.mode in (modes.CONTACT, modes.FAILSAFE_ATTACHED):
             self.terrestrial.reset()
             self.torque_ff.reset()
@@ -521,6 +536,13 @@ class Pipeline:
         return self.mission_t0_ns is not None and self.mission.done
 
     @property
+    def resume_refusal(self) -> str | None:
+        """Why a ground `resume` would be refused after the last tick (None: it would be
+        taken), for the ground link to answer with (the core checks it again)."""
+        return refuses_resume(self.modes.mode, self._pause, self._healthy,
+                              self.mission_t0_ns is not None)
+
+    @property
     def holding(self) -> bool:
         """In FAILSAFE_HOLD: the mission abandoned, holding clear of any surface."""
         return self.modes.mode == modes.FAILSAFE_HOLD
@@ -646,6 +668,8 @@ class Pipeline:
             return
         was_done = self.mission.done
         self.mission = mission
+        if not cmd.append or mode == modes.FAILSAFE_HOLD:  # a resumed task replaced
+            self._ramp = None
         # flying: a new mission starts from here, now; appended tasks start now if the old
         # mission was over, else when the task being flown ends
         if self.mission_t0_ns is not None and (not cmd.append or was_done
@@ -657,3 +681,80 @@ class Pipeline:
                         f"mission{cid}: {len(tasks)} task(s) "
                         f"{'appended' if cmd.append else 'replace the mission'} in {mode}",
                         always=True)
+
+    # ------------------------------------------------------------------------------ resume
+    def _mark_pause(self, ev: ModeEvent) -> None:
+        """Entering failsafe_hold: keep what it interrupts (a ground `resume` continues from
+        there); leaving it, by any way, forgets it."""
+        if ev.mode != modes.FAILSAFE_HOLD:
+            if ev.previous == modes.FAILSAFE_HOLD:
+                self._pause = None
+            return
+        t0 = self.mission_t0_ns
+        t_m = 0.0 if t0 is None else (ev.header.stamp_ns - t0) * 1e-9
+        mv, surf = self.arm.move, self._surface_attached
+        self._ramp = None
+        self._pause = Pause(
+            tau_s=t_m - self.mission.t0, previous=ev.previous, task=self.mission.index,
+            mission_done=t0 is None or self.mission.done,
+            arm_goal=tuple(mv.q1) if mv is not None else self.arm.ref(t_m).q,
+            surface=surf.name if surf is not None and ev.previous != modes.AERIAL else "")
+
+    def _resume(self, t_ns: int, t_m: float, est, healthy: bool, req: ModeRequest,
+                events: list[ModeEvent]) -> None:
+        """A ground `resume` in a hold: checked again here (the link checked the last tick's
+        state), then the mission continued as `modes/pause.py` says. Logged as a diagnostic."""
+        p = self._pause
+        why = refuses_resume(self.modes.mode, p, healthy, self.mission_t0_ns is not None)
+        if why is not None:
+            self.diags.note(t_ns, "resume_rejected", req.header.source,
+                            f"resume refused: {why}", always=True)
+            return
+        reason = req.reason or "resume requested from the ground"
+        m = self.mission
+        self.arm.go(t_m, p.arm_goal, self._q_now(t_m))  # back from the hold's safe pose
+        if p.previous == modes.AERIAL:
+            what = f"task {p.task} ({m.task.kind}) from where it stopped"
+            self._request(t_ns, events, RESUME, f"{reason}: {what}")
+            m.t0 = t_m - p.tau_s  # the task's clock set back by the hold
+            v = m.sample(t_m).ref.v_w
+            ramp_s = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) / (
+                self.cfg.reference.max_accel_mps2)
+            if ramp_s > 1e-3:
+                self._ramp = Ramp(t_m, p.tau_s, ramp_s, m.index)
+        elif p.previous == modes.APPROACH:
+            what = f"the attach (task {p.task}) again from the hold"
+            self._request(t_ns, events, RESUME, f"{reason}: {what}")
+            m.index = p.task - 1
+            self._next_task(t_m, est.p_w, events)
+        else:  # detach: the hold point is clear of the surface already
+            what = f"the detach (task {p.task}) done, held clear of the surface: the next task"
+            self._request(t_ns, events, RESUME, f"{reason}: {what}")
+            self._next_task(t_m, est.p_w, events)
+        self.diags.note(t_ns, "resume_accepted", req.header.source,
+                        f"resumed after a hold of {p.previous}: {what}", always=True)
+
+    def _ramp_clock(self, t_m: float) -> float:
+        """Set a resumed task's clock on its ramp; the ramp's rate s (1.0: none)."""
+        r = self._ramp
+        if r is None:
+            return 1.0
+        if self.mission.index != r.task:  # the task ended (or was replaced) meanwhile
+            self._ramp = None
+            return 1.0
+        tau, s, over = r.tau(t_m)
+        if over:
+            self.mission.t0 = r.t_r - r.tau_p + 0.5 * r.T  # at full rate from here on
+            self._ramp = None
+            return 1.0
+        self.mission.t0 = t_m - tau
+        return s
+
+    def _ramped(self, sample: MissionSample, s: float) -> MissionSample:
+        r = self._ramp
+        ref = sample.ref
+        _p, v, a = r.scale((ref.p_w, ref.v_w, ref.a_w), s)
+        return MissionSample.make(RefSample.make(ref.p_w, v, a, ref.yaw, ref.task),
+                                  None if sample.tip is None else r.scale(sample.tip, s),
+                                  sample.drawing, sample.task, sample.surface,
+                                  sample.task_over)

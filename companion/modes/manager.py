@@ -18,6 +18,7 @@ asks, and returns the mode and, on every change, a `ModeEvent` with its reason.
     any --"land" requested--> LANDING (final: PX4 flies the descent)
     flying or on a surface --"hold" requested (the ground)--> FAILSAFE_HOLD
     FAILSAFE_HOLD --a ground mission taken ("mission")--> AERIAL
+    FAILSAFE_HOLD --a ground resume taken ("resume", modes/pause.py)--> AERIAL
 
 A ground mission (`MissionCommand`) is taken only where starting one is safe (`refuses_mission`):
 READY before the flight (it replaces the configured mission), AERIAL (free flight), and
@@ -25,8 +26,9 @@ FAILSAFE_HOLD (the operator resumes after a hold); never on or at a surface (det
 while the estimator is lost, or while landing.
 
 FAILSAFE_HOLD is the safe state off a surface: the aerial controller holds a point clear of it,
-the mission is abandoned, and a ground mission, a land request (the live service's, after
-`live.hold_wait_s` without a mission) or PX4's pilot ends it. FAILSAFE_ATTACHED
+the mission is paused, and a ground mission, a ground resume (the paused mission continued where
+it stopped, `pause.py`), a land request (the live service's, after `live.hold_wait_s` without
+either) or PX4's pilot ends it. FAILSAFE_ATTACHED
 keeps pressing on the surface without rolling (the wheels' friction holds it where the estimate
 cannot) until the estimator is back.
 READY streams hold-position setpoints, which PX4 needs before it accepts offboard; the mission
@@ -95,6 +97,8 @@ class ModeManager:
             return self._go(t_ns, DETACH, reason or "detach: backing off the surface")
         if request == "mission" and m == FAILSAFE_HOLD:
             return self._go(t_ns, AERIAL, reason or "ground mission accepted: flying it")
+        if request == "resume" and m == FAILSAFE_HOLD:  # checked first: modes/pause.py
+            return self._go(t_ns, AERIAL, reason or "resumed: the mission from where it stopped")
         if request == "detached" and m == DETACH:
             return self._go(t_ns, AERIAL, reason or "clear of the surface")
         return None

@@ -148,7 +148,8 @@ class Service:
             log.info("mode %s -> %s: %s", ev.previous, ev.mode, ev.reason)
         if self.ground is not None:
             m = self.pipeline.modes
-            self.ground.on_tick(t_ns, out, m.mode, m.since_ns, self._health)
+            self.ground.on_tick(t_ns, out, m.mode, m.since_ns, self._health,
+                                self.pipeline.resume_refusal)
 
     def _event(self, kind: str, detail: str) -> None:
         """A `ServiceEvent` in the log (its count: the service's events so far)."""
@@ -348,7 +349,8 @@ class Service:
 
     def _hold_over(self, now: float) -> bool:
         """In failsafe_hold the core holds a point clear of any surface and waits for the
-        ground: a mission it takes there (checked, logged) is flown, the flight goes on. True
+        ground: a mission it takes there, or a resume of the paused one (checked, logged), is
+        flown, the flight goes on. True
         (land and end the flight) once it has held `live.hold_wait_s` without one, at once
         without the ground link (nobody can send one), and when the estimate turns unhealthy
         in the hold (the core's hold would fly on a coasting estimate: PX4 lands instead)."""
@@ -361,8 +363,8 @@ class Service:
         wait = self.cfg.live.hold_wait_s if self.ground is not None else 0.0
         if self._held_since is None:
             self._held_since = now
-            what = (f"failsafe_hold: holding up to {wait:.0f} s for a ground mission, then "
-                    "landing" if wait > 0 else "failsafe_hold without a ground link: landing")
+            what = (f"failsafe_hold: holding up to {wait:.0f} s for a ground mission or resume, "
+                    "then landing" if wait > 0 else "failsafe_hold without a ground link: landing")
             log.warning("%s", what)
             self._event("hold_wait", what)
             self.systemd.status(what)

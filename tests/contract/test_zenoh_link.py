@@ -259,7 +259,7 @@ def test_accepted_commands_reach_the_mailbox(usrpwd_dir):
         finally:
             s.close()
         assert a["accepted"] and a["id"] == "m1" and b["accepted"]
-        assert c == {"accepted": False, "reason": "request 'flip' is not one of land, hold",
+        assert c == {"accepted": False, "reason": "request 'flip' is not one of land, hold, resume",
                      "command": "mode", "id": ""}
         mission, hold = robot.drain()
         assert isinstance(mission, MissionCommand) and mission.append
@@ -388,6 +388,30 @@ def test_ground_cli_sends_and_reports(usrpwd_dir, tmp_path):
     assert watch.returncode == 0 and len(watched) == 6
     assert {w["topic"] for w in watched} == {"mode", "health"}
     assert all(w["data"]["mode"] == "ready" for w in watched if w["topic"] == "mode")
+
+
+def test_ground_cli_resume_answers_with_the_cores_verdict(usrpwd_dir, tmp_path):
+    """A resume is checked against what the core said on its last tick: refused with the
+    core's reason when there is nothing to resume, taken (to the mailbox) in a hold."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    (tmp_path / "pw").write_text(USERS["gcs"] + "\n")
+    cli = [sys.executable, "-m", "companion.ground_cli", "--zenoh-config",
+           str(usrpwd_dir / "ground.json5"), "--connect", ep, "--user", "gcs",
+           "--password-file", str(tmp_path / "pw"), "resume"]
+    with Robot(robot_cfg(usrpwd_dir / "robot-peer.json5", ep)) as robot:
+        robot.link.on_tick(4_000_000, _outputs(1), "aerial", 0, dict,
+                           "nothing to resume: flying the mission (in aerial)")
+        refused = subprocess.run(cli, capture_output=True, text=True, timeout=60)
+        robot.link.on_tick(8_000_000, _outputs(2), "failsafe_hold", 0, dict, None)
+        taken = subprocess.run([*cli, "--reason", "wind dropped"], capture_output=True,
+                               text=True, timeout=60)
+        drained = robot.drain()
+    assert refused.returncode == 2, refused.stderr
+    assert orjson.loads(refused.stdout)["reason"] == ("resume: nothing to resume: flying the "
+                                                      "mission (in aerial)")
+    assert taken.returncode == 0, taken.stderr
+    assert [(type(m), m.request, m.reason) for m in drained] == [
+        (ModeRequest, "resume", "wind dropped")]
 
 
 # ------------------------------------------------------------------------------ in the service

@@ -6,7 +6,9 @@
   the ground's mission and flies it to its end (it used to count the hold as the mission's end
   and land at once, refusing the mission);
 - hold, nothing sent: the service holds `live.hold_wait_s`, then lands and ends the flight,
-  saying why.
+  saying why;
+- hold mid-leg, then resume: the mission goes on from where it stopped and is flown to its end
+  (a resume sent before the hold is refused: nothing to resume).
 """
 
 import shutil
@@ -78,10 +80,12 @@ class _Ground:
         self.session.close()
 
 
-def _fly(tmp_path, hold_wait_s: float, mission: dict | None):
-    """Fly the long hover; once aerial, the ground sends hold, then (after a second in the
-    hold) `mission` if given. Returns the service's output, its exit code, the answers, the
-    log and the truth."""
+def _fly(tmp_path, hold_wait_s: float, then: tuple[str, dict] | None, mission: str = MISSION,
+         before: tuple[str, dict] | None = None, hold_after_s: float = 2.0):
+    """Fly `mission` (the long hover); once aerial, the ground sends `before` if given, then
+    hold after `hold_after_s`, then (after a second in the hold) `then` (a command kind and
+    its body) if given. Returns the service's output, its exit code, the answers, the log and
+    the truth."""
     for name in ("robot-peer.json5", "ground.json5"):
         shutil.copy(ZCONF / name, tmp_path)
     (tmp_path / "credentials.txt").write_text(f"gcs:{PASSWORD}\n")
@@ -89,7 +93,7 @@ def _fly(tmp_path, hold_wait_s: float, mission: dict | None):
         s.bind(("127.0.0.1", 0))
         ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     log = tmp_path / "run.mcap"
-    sim, run, truth = start_serve(tmp_path, "nominal-hover", 1, MISSION, 120)
+    sim, run, truth = start_serve(tmp_path, "nominal-hover", 1, mission, 120)
     svc = ground = None
     answers = []
     try:
@@ -101,12 +105,14 @@ def _fly(tmp_path, hold_wait_s: float, mission: dict | None):
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         ground = _Ground(tmp_path, ep, svc)
         ground.wait_mode("aerial", 60, svc)
-        time.sleep(2.0)  # settled in the hover
+        if before is not None:
+            answers.append(_command(ground.session, *before))
+        time.sleep(hold_after_s)  # settled in the hover (or flying the mission's leg)
         answers.append(_command(ground.session, "mode", {"request": "hold", "id": "h"}))
         ground.wait_mode("failsafe_hold", 10, svc)
-        if mission is not None:
+        if then is not None:
             time.sleep(1.0)  # a pause in the hold, as an operator takes
-            answers.append(_command(ground.session, "mission", mission))
+            answers.append(_command(ground.session, *then))
         out, _ = svc.communicate(timeout=120)
     finally:
         if ground is not None:
@@ -141,7 +147,7 @@ def test_a_ground_mission_taken_in_the_hold_is_flown(tmp_path):
     mission = {"id": "after-hold", "tasks": [
         {"kind": "goto", "target_w": TARGET, "speed_mps": 0.3},
         {"kind": "hover", "target_w": TARGET, "duration_s": 3.0}]}
-    out, code, answers, log, truth = _fly(tmp_path, 60.0, mission)
+    out, code, answers, log, truth = _fly(tmp_path, 60.0, ("mission", mission))
     assert code == 0, out
     assert [a["accepted"] for a in answers] == [True, True], answers
     assert "failsafe_hold: holding up to 60 s for a ground mission" in out, out
@@ -184,3 +190,41 @@ def test_a_hold_without_a_ground_mission_lands_after_hold_wait_s(tmp_path):
     # ...holding where it was (clear of nothing: the point it held at the request)
     p = _truth_at(truth, t_hold, t_land)
     assert np.linalg.norm(p - p[0], axis=1).max() < 0.1
+
+
+RESUMED = [0.6, 0.0, 1.0]  # the leg's end, where the mission's last hover is
+LEG = ("mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 2},"
+       f" {{kind: goto, target_w: {RESUMED}, speed_mps: 0.2}},"
+       f" {{kind: hover, target_w: {RESUMED}, duration_s: 2}}]")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_a_resume_in_the_hold_flies_the_paused_mission_to_its_end(tmp_path):
+    out, code, answers, log, truth = _fly(
+        tmp_path, 60.0, ("mode", {"request": "resume", "id": "r"}), mission=LEG,
+        before=("mode", {"request": "resume", "id": "early"}), hold_after_s=3.0)
+    assert code == 0, out
+    early, hold, resume = answers
+    assert not early["accepted"] and early["id"] == "early", early
+    assert early["reason"] == "resume: nothing to resume: flying the mission (in aerial)"
+    assert hold["accepted"] and resume["accepted"] and resume["reason"] == "resume requested"
+    assert "mission complete" in out and "without a ground mission" not in out, out
+    modes, service = _events(log)
+    seq = [(a, b) for _t, a, b, _r in modes]
+    i = seq.index(("aerial", "failsafe_hold"))
+    assert seq[i + 1:] == [("failsafe_hold", "aerial"), ("aerial", "landing")], modes
+    assert "from where it stopped" in modes[i + 1][3], modes[i + 1]
+    assert modes[-1][3] == "mission complete"
+    assert [k for _t, k, _d in service] == ["hold_wait"]  # never timed out
+    diags = [d.kind for _t, _s, d in read_log(log, topics={"/out/diag"})
+             if d.kind.startswith("resume_")]
+    assert diags == ["resume_accepted"]  # the early one never reached the core
+    # the paused mission flown on: over the last hover's final second the vehicle is at the
+    # leg's end (the hold was at most 0.6 m short of it), not where it held
+    t_land = modes[-1][0]
+    p = _truth_at(truth, t_land - 1_000_000_000, t_land)
+    assert len(p) > 0
+    assert np.linalg.norm(p - RESUMED, axis=1).max() < 0.1, p[[0, -1]]
+    t_hold = modes[i][0]
+    assert np.linalg.norm(_truth_at(truth, t_hold, t_hold + 500_000_000)[0] - RESUMED) > 0.15

@@ -4,7 +4,7 @@ Pure (no zenoh, no clock): `check(kind, payload, header, mode)` returns a `Verdi
 input message to hand the pipeline when accepted, or the reason when rejected. Kinds:
 
     mission  {"tasks": [TASK, ...], "append": false, "id": "..."}   TASK: a config mission task
-    mode     {"request": "land" | "hold", "reason": "...", "id": "..."}
+    mode     {"request": "land" | "hold" | "resume", "reason": "...", "id": "..."}
     estop    {"reason": "...", "id": "..."}                        never refused by the envelope
 
 The envelope: every commanded position (goto/hover/attach targets, the circle's whole path, world
@@ -13,6 +13,9 @@ faster than the trajectory limit (`reference.max_speed_mps`, which the trajector
 clip silently); arm joint goals inside the arm's joint limits (`arm.q_min_rad`, `arm.q_max_rad`).
 A goto flies a straight line and the box is convex, so a target inside keeps the whole line
 inside. The order of attach and detach is the core's to check when it takes the mission.
+A resume is checked against the core's own verdict of the last tick (`resume_refusal`: nothing
+to resume, a failsafe's cause still present, landing; `companion/modes/pause.py`); the core
+checks it again when it takes it.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from companion.modes import manager as modes
 from companion.msgs import Header, MissionCommand, ModeRequest
 
 KINDS = ("mission", "mode", "estop")
-MODE_REQUESTS = ("land", "hold")
+MODE_REQUESTS = ("land", "hold", "resume")
 
 
 def task_json(t: Task) -> str:
@@ -121,8 +124,9 @@ class Envelope:
         return out
 
     def check(self, kind: str, payload: bytes | None, header: Header,
-              mode: str | None = None) -> Verdict:
-        """`mode`: the mode manager's latest mode, if known (a landing flight takes no mission)."""
+              mode: str | None = None, resume_refusal: str | None = None) -> Verdict:
+        """`mode`: the mode manager's latest mode, if known (a landing flight takes no mission);
+        `resume_refusal`: why the core would refuse a resume now (None: it would take it)."""
         if kind not in KINDS:
             return _no(f"unknown command {kind!r} (known: {', '.join(KINDS)})")
         if payload is not None and len(payload) > self.max_bytes:
@@ -158,6 +162,8 @@ class Envelope:
                 return _no(f"request {req!r} is not one of {', '.join(MODE_REQUESTS)}", cid)
             if req == "hold" and mode == modes.LANDING:
                 return _no("the vehicle is landing: hold is not possible", cid)
+            if req == "resume" and resume_refusal is not None:
+                return _no(f"resume: {resume_refusal}", cid)
             return Verdict(True, f"{req} requested",
                            ModeRequest(header=header, request=req,
                                        reason=reason or f"{req} requested from the ground"),

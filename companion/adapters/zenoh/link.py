@@ -7,7 +7,7 @@ Keys (PREFIX/ROBOT from `live.ground`):
     PREFIX/ROBOT/telemetry/health   the service's counters       at telemetry_hz
     PREFIX/ROBOT/telemetry/errors   recent errors (failsafes, rejected commands, aborts)
     PREFIX/ROBOT/cmd/mission        queryable: tasks            -> reply {accepted, reason, ...}
-    PREFIX/ROBOT/cmd/mode           queryable: land | hold      -> reply
+    PREFIX/ROBOT/cmd/mode           queryable: land | hold | resume -> reply
     PREFIX/ROBOT/cmd/estop          queryable: e-stop           -> reply
 
 Commands are Zenoh queries, so each gets its answer on the same exchange; who may send which is
@@ -77,6 +77,7 @@ class GroundLink:
         self._errors: collections.deque[dict[str, Any]] = collections.deque(maxlen=ERRORS_KEPT)
         self._error_count = 0
         self._mode: str | None = None
+        self._resume_why: str | None = "nothing to resume: the service has not ticked yet"
         self._last_event: dict[str, Any] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._put: Put | None = None
@@ -138,7 +139,7 @@ class GroundLink:
                 self._seq += 1
                 seq = self._seq
             hdr = Header(stamp_ns=now, recv_ns=now, seq=seq, source="ground")
-            verdict = self.envelope.check(kind, payload, hdr, self._mode)
+            verdict = self.envelope.check(kind, payload, hdr, self._mode, self._resume_why)
             if verdict.accepted:
                 # "accepted" means checked and queued for the next tick on the service's loop
                 loop = self._loop
@@ -181,18 +182,20 @@ class GroundLink:
             self._errors.append({"t_ns": t_ns, "source": source, "text": text})
 
     def on_tick(self, t_ns: int, out: Outputs, mode: str, mode_since_ns: int,
-                health: Callable[[], dict[str, Any]]) -> bool:
+                health: Callable[[], dict[str, Any]], resume_refusal: str | None = None) -> bool:
         """Called once per control tick; publishes when the rate says so. `health` is called
-        only then. True if it published."""
+        only then. `resume_refusal`: why the core would refuse a resume now (None: it would
+        take one), what the link checks a resume against. True if it published."""
         for ev in out.events:
             self._last_event = {"t_ns": ev.header.stamp_ns, "previous": ev.previous,
                                 "mode": ev.mode, "reason": ev.reason}
             if ev.mode.startswith("failsafe"):  # failsafe_descend, _hold, _attached
                 self.report_error(t_ns, "modes", f"{ev.previous} -> {ev.mode}: {ev.reason}")
         for d in out.diagnostics:  # the core's refusals and faults (a mission it would not take)
-            if d.kind not in ("mission_accepted", "imu_back"):
+            if d.kind not in ("mission_accepted", "resume_accepted", "imu_back"):
                 self.report_error(t_ns, f"core/{d.source}", f"{d.kind}: {d.detail}")
         self._mode = mode
+        self._resume_why = resume_refusal
         self._ticks += 1
         k = self._ticks
         if (k * self._rate_mhz) // self._tick_mhz == ((k - 1) * self._rate_mhz) // self._tick_mhz:
@@ -205,7 +208,8 @@ class GroundLink:
             "state": codec.encode(out.estimate) if out.estimate is not None
             else orjson.dumps({"t_ns": t_ns, "estimate": None}),
             "mode": orjson.dumps({"t_ns": t_ns, "mode": mode, "since_ns": mode_since_ns,
-                                  "last_event": self._last_event}),
+                                  "last_event": self._last_event,
+                                  "resumable": resume_refusal is None}),
             "health": orjson.dumps({"t_ns": t_ns, **health(), "ground": self.counters()}),
             "errors": orjson.dumps(errors),
         }
