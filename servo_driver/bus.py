@@ -17,7 +17,16 @@ delivers in order):
   late replies retire their own entries.
 
 Misattribution can only go toward older entries, i.e. a fresh reply may be rejected, never a
-stale one accepted (as long as no reply is later than ``horizon_s``).
+stale one accepted (as long as no reply is later than ``horizon_s``, and no corrupted frame
+passes its checksum: one that does, with a wrong length, can retire the entries ahead of its
+match and shift a backlog's matching by the phase count; at the fault test's 2 % corruption
+rates this shows as a rare stale reading reported fresh).
+
+A host that wakes after a cycle's deadline (a loaded scheduler) first takes what has arrived:
+replies that came in time are this cycle's, not missing. A servo is *lost* after ``lost_after``
+consecutive cycles without a fresh reading spanning ``lost_after_s`` of requests (a few late
+cycles on a loaded host are not a dead servo; a dead one is still reported within that time),
+and *back* after ``back_after`` fresh readings in a row (no lost/back pair per stray answer).
 """
 
 import logging
@@ -51,7 +60,7 @@ class CycleResult:
     t_done_ns: int
     fresh: Mapping[int, Reading]  # answers to THIS cycle only
     missing: tuple[int, ...]
-    lost: tuple[int, ...]  # no fresh reading for >= lost_after consecutive cycles
+    lost: tuple[int, ...]  # silent for lost_after cycles and lost_after_s (see Bus)
     age_ns: Mapping[int, int | None]  # age of the last good reading (None: never read)
     error: str | None = None  # port failure, if any
 
@@ -82,7 +91,9 @@ class _Owed:
 @dataclass
 class _Health:
     last: Reading | None = None
-    misses: int = 0
+    misses: int = 0  # consecutive cycles without a fresh reading
+    miss_since_ns: int | None = None  # request time of the first of them
+    answers: int = 0  # consecutive cycles with one
     lost: bool = False
     faults: frozenset = field(default_factory=frozenset)
 
@@ -100,6 +111,8 @@ class Bus:
         timing: LinkTiming | None = None,
         phases: int = 2,
         lost_after: int = 2,
+        lost_after_s: float = 0.0,
+        back_after: int = 1,
         horizon_s: float = 0.5,
         echo: bool = False,
         reconnect_interval_s: float = 0.2,
@@ -110,6 +123,9 @@ class Bus:
         self.codec = DIALECTS[table.protocol]
         self.timing = timing or LinkTiming(port.baud)
         self.phases, self.lost_after, self.echo = max(1, phases), lost_after, echo
+        # lost: silent for lost_after consecutive cycles spanning lost_after_s of requests (a
+        # loaded host's late cycles are not a dead servo); back: back_after fresh in a row
+        self.lost_after_ns, self.back_after = int(lost_after_s * 1e9), max(1, back_after)
         self.horizon_ns = int(horizon_s * 1e9)
         self.reconnect_interval_ns = int(reconnect_interval_s * 1e9)
         self.clock = clock
@@ -219,6 +235,12 @@ class Bus:
             if not chunk:
                 break
             self._absorb(chunk, seq, got)
+        if len(got) < len(waiting) and self._owed and self._owed[0].seq == seq:
+            # woken after the deadline (a loaded host) with no older reply outstanding: what
+            # has arrived by now answers this request. With a backlog owed, bytes this late
+            # are left to the next cycle's stale check (a corrupted frame that passed its
+            # checksum can shift the matching of a backlog by the phase count)
+            self._absorb(self.port.take_waiting(), seq, got)
         return t_send, got
 
     def _strip_echo(self, tx: bytes, deadline: int, got: dict) -> None:
@@ -303,13 +325,22 @@ class Bus:
         for dev_id in self.ids:
             h = self._health[dev_id]
             if dev_id in fresh:
-                h.last, h.misses = fresh[dev_id], 0
+                h.last, h.misses, h.miss_since_ns = fresh[dev_id], 0, None
+                h.answers += 1
                 h.faults = self.codec.faults(h.last.error)
             else:
                 h.misses += 1
-            now_lost = h.misses >= self.lost_after
+                h.answers = 0
+                if h.miss_since_ns is None:
+                    h.miss_since_ns = t_send
+            if h.lost:
+                now_lost = h.answers < self.back_after
+            else:
+                now_lost = (h.misses >= self.lost_after
+                            and t_send - h.miss_since_ns >= self.lost_after_ns)
             if now_lost and not h.lost:
-                log.warning("servo %d: no fresh reading for %d cycles", dev_id, h.misses)
+                log.warning("servo %d: no fresh reading for %d cycles (%.0f ms)", dev_id,
+                            h.misses, (t_send - h.miss_since_ns) * 1e-6)
             h.lost = now_lost
             if now_lost:
                 lost.append(dev_id)

@@ -34,6 +34,7 @@ import asyncio
 import gc
 import math
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -221,6 +222,11 @@ class HilSim:
         # of the real-time loop), as the service does (companion/service/runtime.py)
         gc.collect()
         gc.freeze()
+        # the servo emulator answers from its own thread: with the default 5 ms GIL switch
+        # interval a burst of physics steps holds its replies past the bus's ~3 ms deadline
+        # (real servos answer in their own time), as the service does for its bus thread
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(0.0005)
         mono = time.monotonic_ns
         self.t0_ns = t0 = mono()
         self._next_fcu = 0.0
@@ -248,6 +254,7 @@ class HilSim:
                 self.steps = k
                 await asyncio.sleep(max(0.0, (k * dt - (mono() - t0)) * 1e-9))
         finally:
+            sys.setswitchinterval(switch)
             self.natnet.close()
             self.px4.close()
             if self.servo is not None:

@@ -11,10 +11,11 @@ only then enables torque; the ramp toward the first goals follows from the slew 
 fails (a joint silent, port absent) is retried every `start_retry_s`, never raised.
 
 Faults: a servo that stops answering is `fresh=False` at once and in `health().lost` after
-`lost_after` cycles; a vanished port fails each cycle fast until the bus reopens it
-(`reconnect_interval_s`). A joint that answers again after being lost is asked for its torque
-flag: a servo that browned out comes back limp with an arbitrary goal register, and only a new
-safe start (hold where it is, then torque) re-enables it without a jump.
+`lost_after` cycles spanning `lost_after_s` (back after `back_after` fresh cycles in a row: a
+loaded host's late cycles make no lost/back pairs); a vanished port fails each cycle fast until
+the bus reopens it (`reconnect_interval_s`). A joint that answers again after being lost is
+asked for its torque flag: a servo that browned out comes back limp with an arbitrary goal
+register, and only a new safe start (hold where it is, then torque) re-enables it without a jump.
 
 Stop: the worker ramps to `safe_pose_rad` (bounded by `stop_timeout_s`), then switches torque off
 only if `torque_off_on_stop`; a hovering arm that goes limp can swing into the propellers.
@@ -73,7 +74,7 @@ class ServoBusHealth:
     state: str  # "idle", "starting", "running", "stopping", "stopped"
     cycle: int  # bus cycles so far (the unit of ServoState.header.seq)
     connected: bool  # the port is open
-    lost: tuple[str, ...]  # joints (and "gripper") silent for >= lost_after cycles
+    lost: tuple[str, ...]  # joints (and "gripper") the bus declares lost (lost_after, _s)
     last_fresh_cycle: Mapping[str, int | None]  # cycle of each joint's last fresh reading
     lost_at_cycle: Mapping[str, int | None]  # cycle each joint was last declared lost
     error: str | None  # last port or start problem, None once the bus works again
@@ -106,7 +107,8 @@ class ServoBusAdapter:
         timing = LinkTiming(cfg.baud, cfg.return_delay_s, cfg.turnaround_s,
                             cfg.adapter_latency_s, cfg.margin_s)
         self.bus = Bus(SerialPort(cfg.port, cfg.baud), table, ids, timing=timing,
-                       lost_after=cfg.lost_after, echo=cfg.echo,
+                       lost_after=cfg.lost_after, lost_after_s=cfg.lost_after_s,
+                       back_after=cfg.back_after, echo=cfg.echo,
                        reconnect_interval_s=cfg.reconnect_interval_s, clock=self.clock.now_ns)
         self.servos = ServoArm(self.bus, self._all)
         # the servos sample when the request has crossed the wire: the stamp is that moment

@@ -34,7 +34,13 @@ class ServoBusConfig:
     gripper_max_rad: float = param(1.5, "rad", -3.2, 3.2, "gripper goal upper limit")
     gripper_speed_rad_s: float = param(6.0, "rad/s", 0.1, 50.0, "gripper goal slew limit")
     rate_hz: float = param(250.0, "Hz", 10.0, 1000.0, "control cycles per second")
-    lost_after: int = param(2, "cycle", 1, 100, "a servo silent this many cycles is lost")
+    lost_after: int = param(3, "cycle", 1, 100,
+                            "a servo is lost after this many silent cycles in a row...")
+    lost_after_s: float = param(0.05, "s", 0.0, 1.0,
+                                "...spanning this long (a loaded host's late cycles are not a "
+                                "dead servo)")
+    back_after: int = param(3, "cycle", 1, 100,
+                            "a lost servo is back after this many fresh readings in a row")
     return_delay_s: float = param(0.0, "s", 0.0, 0.001,
                                   "servo Return Delay Time (set 0 on the servos: DXL ships 500 us)")
     turnaround_s: float = param(50e-6, "s", 0.0, 0.001, "servo processing before it answers")

@@ -265,7 +265,8 @@ class Emulator:
             frame = frame[:k] + bytes((frame[k] ^ (1 << rng.randrange(8)),)) + frame[k + 1 :]
             self.stats.flipped += 1
         due = t_end + self.adapter_latency_s
-        if f.p_late and rng.random() < f.p_late:
+        if (f.p_late and rng.random() < f.p_late) or (
+                f.late_every and self.stats.replies % f.late_every == 0):
             self.stats.late += 1
             due += f.late_s
         self._queue(out, due, frame)

@@ -10,6 +10,7 @@ class Faults:
     p_flip: float = 0.0  # one bit of a reply is flipped
     p_late: float = 0.0  # the adapter stalls for late_s before this reply (FIFO: all behind wait)
     late_s: float = 0.02
+    late_every: int = 0  # every n-th reply is late by late_s (a peer starved at a steady rate)
     echo: bool = False  # adapter without echo suppression: our instructions come back
     dead_ids: set[int] = field(default_factory=set)  # servos that never answer
 

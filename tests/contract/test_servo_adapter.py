@@ -166,7 +166,7 @@ def test_goals_move_the_arm_and_feedback_is_the_truth(protocol):
         assert c["internal_errors"] == c["put_errors"] == 0 and c["starts"] == 1
 
 
-def test_dead_servo_reported_within_two_cycles_and_the_arm_keeps_going(protocol):
+def test_dead_servo_reported_lost_and_the_arm_keeps_going(protocol):
     with rig(protocol) as (adapter, peer, sim):
         states: list[ServoState] = []
         adapter.start(states.append)
@@ -178,10 +178,17 @@ def test_dead_servo_reported_within_two_cycles_and_the_arm_keeps_going(protocol)
             wait_until(lambda: "j3" in adapter.health().lost, "j3 reported lost")
             h = adapter.health()
             last, lost_at = h.last_fresh_cycle["j3"], h.lost_at_cycle["j3"]
-            assert 0 < lost_at - last <= 2
             by_seq = {s.header.seq: s for s in states}
             for seq in range(last + 1, lost_at + 1):  # not fresh from the first silent cycle
                 assert not by_seq[seq].fresh[2]
+            # lost once lost_after silent cycles span lost_after_s of requests, and not a cycle
+            # later (the states' stamps are their requests', within the microseconds between
+            # the cycle's clock reading and its send when no servo answered)
+            cfg, tol = adapter.cfg, 200_000
+            span = [by_seq[k].header.stamp_ns - by_seq[last + 1].header.stamp_ns
+                    for k in (lost_at - 1, lost_at)]
+            assert lost_at - last >= cfg.lost_after and span[1] >= cfg.lost_after_s * 1e9 - tol
+            assert lost_at - last == cfg.lost_after or span[0] < cfg.lost_after_s * 1e9 + tol
             # the others keep being driven while j3 is silent
             target = (sim.q[0] - 0.3, *sim.q[1:])
             adapter.send_goals(goals(target))

@@ -226,9 +226,10 @@ def test_a_dead_servo_is_reported_and_the_other_joints_keep_going(faulty):
     _host_quiet(faulty, a - 1_500_000_000, b)
     ev = [e for e in faulty.events() if e.kind in ("servo_lost", "servo_back")
           and "j2" in e.detail.split(";")[0] and a <= e.header.stamp_ns <= b + 500_000_000]
-    # j2 reported lost within a few bus cycles (250 Hz, lost after 2) of going quiet, and
-    # back once it answers again (the margin is the host's scheduling, not the bus); a loaded
-    # host may make the live joints miss a cycle too, which is reported the same way
+    # j2 reported lost once silent for live.servo.lost_after_s (50 ms of requests, 3 cycles at
+    # least), and back after 3 fresh readings in a row (the margin is the host's scheduling,
+    # not the bus); a host loaded enough to silence a live joint that long reports it the same
+    # way
     assert [e.kind for e in ev][:2] == ["servo_lost", "servo_back"], ev
     assert ev[0].header.stamp_ns <= a + 200_000_000, ev
     assert b <= ev[1].header.stamp_ns <= b + 200_000_000, ev
