@@ -260,7 +260,10 @@ def replay(path: str | Path | Sequence[str | Path], overrides: Sequence[str] = (
     rotated log picks up its parts itself). `progress(done_bytes, total_bytes, log_s)` is
     called every 256 ticks. `trace`: keep what `summary_plots` draws. `pause_gc`: no cyclic
     garbage collection during the replay (the pipeline makes no reference cycles worth
-    collecting; a full collection every ~40 s of log), which takes 10-15 % off the replay."""
+    collecting; a full collection every ~40 s of log), which takes 10-15 % off the replay;
+    what exists when the replay starts is frozen (`gc.freeze`) meanwhile, so those
+    collections walk only what the replay made, not the ~160k objects of the modules and
+    the pipeline (~0.1 s a walk)."""
     setup0 = time.perf_counter()
     files = [Path(p) for p in path] if isinstance(path, list | tuple) else log_files(path)
     exact = cfg is None and not overrides
@@ -271,9 +274,13 @@ def replay(path: str | Path | Sequence[str | Path], overrides: Sequence[str] = (
     total_bytes = sum(os.path.getsize(p) for p in files)
     done_bytes = 0
     gc_was = gc.isenabled()
+    froze = False
     if pause_gc:
         gc.collect()
         gc.disable()
+        if gc.get_freeze_count() == 0:  # else the caller froze its own setup: leave it so
+            gc.freeze()
+            froze = True
     try:
         state = _Loop(rep, pipe, exact, collect=pause_gc)
         wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -291,6 +298,8 @@ def replay(path: str | Path | Sequence[str | Path], overrides: Sequence[str] = (
         rep.cpu_s = time.process_time() - cpu0
         rep.log_span_s = state.log_s()
     finally:
+        if froze:
+            gc.unfreeze()
         if pause_gc and gc_was:
             gc.enable()
     return rep
