@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import gc
+import itertools
 import json
 import math
 import os
@@ -46,7 +47,7 @@ from companion.config.schema import apply_override, drop_unknown, load
 from companion.core.pipeline import Pipeline
 from companion.dynamics.frames import qangle
 from companion.logging import codec
-from companion.logging.reader import is_complete, iter_raw, read_metadata
+from companion.logging.reader import is_complete, iter_chunks, read_metadata
 from companion.msgs import TOPIC, Outputs, TickRecord
 
 INPUT_TOPICS = {t for cls, t in TOPIC.items() if t.startswith("/in/")}
@@ -56,6 +57,13 @@ _INPUT, _OUTPUT, _TICK = 1, 2, 3
 _KIND = {**dict.fromkeys(INPUT_TOPICS, _INPUT), **dict.fromkeys(OUTPUT_TOPICS, _OUTPUT),
          TICK_TOPIC: _TICK}
 _TYPE_OF = {t: cls for cls, t in TOPIC.items()}
+
+
+def _entry(topic: str, dec: Callable[[bytes], Any]) -> tuple[int | None, str, Callable]:
+    """A channel's (kind, topic, decoder) for the replay loop (kind None: not compared)."""
+    return _KIND.get(topic), topic, dec
+
+
 _COLLECT_EVERY = 256 * 40  # ticks (about 40 s of a 250 Hz log)
 _KEEP_INPUTS_NS = 10_000_000_000  # an input no tick consumed within 10 s never will be
 
@@ -287,7 +295,7 @@ def replay(path: str | Path | Sequence[str | Path], overrides: Sequence[str] = (
         state.last_end = time.perf_counter_ns()
         for p in files:
             with open(p, "rb") as f:
-                state.run(iter_raw(f), progress and (
+                state.run(iter_chunks(f, entry=_entry), progress and (
                     lambda f=f, base=done_bytes: progress(base + f.tell(), total_bytes,
                                                           state.log_s())))
             done_bytes += os.path.getsize(p)
@@ -322,17 +330,17 @@ class _Loop:
     def log_s(self) -> float:
         return 0.0 if self.t_first is None else (self.t_last - self.t_first) * 1e-9
 
-    def run(self, messages: Iterable[tuple[str, int, Callable, bytes]],
+    def run(self, chunks: Iterable[list[tuple[tuple[int, str, Callable], int, bytes]]],
             progress: Callable[[], None] | None) -> None:
+        """`chunks`: `iter_chunks` with `_entry`."""
         rep, pipe, pending, logged = self.rep, self.pipe, self.pending, self.logged
-        kind_of, clock = _KIND.get, time.perf_counter_ns
+        clock = time.perf_counter_ns
         decode_ns, step_ns, compare_ns = rep.decode_ns.append, rep.step_ns.append, \
             rep.compare_ns.append
         tr = rep.trace
         pop = pending.pop
         n = 0
-        for topic, t, dec, data in messages:
-            kind = kind_of(topic)
+        for (kind, topic, dec), t, data in itertools.chain.from_iterable(chunks):
             if kind == _INPUT:
                 m = dec(data)
                 h = m.header

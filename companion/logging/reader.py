@@ -49,6 +49,7 @@ _TAIL_ERRORS = (McapError, ValueError, struct.error, EOFError, IndexError, Runti
 
 _OP_LEN = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_MSG_CH_TIME = struct.Struct("<H4xQ")  # channel id, log time
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _U64 = struct.Struct("<Q")
 MAGIC = b"\x89MCAP0\r\n"
@@ -112,21 +113,14 @@ def _inner(data: bytes, skip: set[int] | frozenset = frozenset()) -> list[tuple[
     return out
 
 
-def _scan(f: IO[bytes], skip: set[int] | frozenset = frozenset()
-          ) -> Iterator[tuple[int, Any]]:
-    """(opcode, payload) of every data-section record, chunks opened (see `_inner`), ending
-    without an error where the file ends, even inside a record.
-
-    Stops at DataEnd: the summary after it repeats schemas and channels and holds no messages.
-    A chunk is read and checked whole before any of its records is yielded, so a torn chunk
-    yields nothing. Messages on the channels in `skip` (a set the caller may grow as it
-    reads channel records) are left out of the chunks read after it holds them.
-    """
+def _top(f: IO[bytes]) -> Iterator[tuple[int, bytes]]:
+    """(opcode, body) of every top-level data-section record but the indexes and the summary,
+    ending without an error where the file ends, even inside a record; stops at DataEnd (the
+    summary after it repeats schemas and channels and holds no messages)."""
     if f.read(8) != MAGIC:
         return
     read, seek = f.read, f.seek
     unpack = _OP_LEN.unpack
-    chunk, message = Opcode.CHUNK, Opcode.MESSAGE
     while True:
         head = read(9)
         if len(head) < 9:
@@ -140,6 +134,20 @@ def _scan(f: IO[bytes], skip: set[int] | frozenset = frozenset()
         body = read(length)
         if len(body) < length:
             return
+        yield opcode, body
+
+
+def _scan(f: IO[bytes], skip: set[int] | frozenset = frozenset()
+          ) -> Iterator[tuple[int, Any]]:
+    """(opcode, payload) of every data-section record, chunks opened (see `_inner`), ending
+    without an error where the file ends, even inside a record (see `_top`).
+
+    A chunk is read and checked whole before any of its records is yielded, so a torn chunk
+    yields nothing. Messages on the channels in `skip` (a set the caller may grow as it
+    reads channel records) are left out of the chunks read after it holds them.
+    """
+    chunk, message = Opcode.CHUNK, Opcode.MESSAGE
+    for opcode, body in _top(f):
         if opcode == chunk:
             try:
                 inner = _inner(_chunk_data(body), skip)
@@ -152,6 +160,33 @@ def _scan(f: IO[bytes], skip: set[int] | frozenset = frozenset()
             yield message, (ch, seq, log_time, pub_time, body[22:])
         else:
             yield opcode, body
+
+
+def _chunk_messages(data: bytes, entries: dict[int, Any],
+                    record: Callable[[int, bytes], None]) -> list[tuple[Any, int, bytes]]:
+    """(entry, log time, data) of a chunk's messages on the channels `entries` holds (the
+    others left out); any other record goes to `record(opcode, body)` when it comes (a
+    channel record precedes its messages, in the same chunk or an earlier one)."""
+    out: list[tuple[Any, int, bytes]] = []
+    append = out.append
+    get = entries.get
+    pos, end = 0, len(data)
+    op_len, msg_head = _OP_LEN.unpack_from, _MSG_CH_TIME.unpack_from
+    message = Opcode.MESSAGE
+    while pos < end:
+        opcode, length = op_len(data, pos)
+        body = pos + 9
+        pos = body + length
+        if pos > end:
+            raise _Torn
+        if opcode == message:
+            ch, log_time = msg_head(data, body)
+            e = get(ch)
+            if e is not None:
+                append((e, log_time, data[body + 22:pos]))
+        else:
+            record(opcode, data[body:pos])
+    return out
 
 
 def _parse(opcode: int, body: bytes) -> Any:
@@ -219,34 +254,61 @@ def read_raw(path: Path, *, topics: set[str] | None = None, viz: bool = False
 def iter_raw(f: IO[bytes], *, topics: set[str] | None = None, viz: bool = False
              ) -> Iterator[tuple[str, int, Callable[[bytes], Any], bytes]]:
     """`read_raw` on an open binary file (whose `tell()` shows how far the walk has got)."""
-    decoders: dict[int, tuple[str, Callable[[bytes], Any]]] = {}
+    for batch in iter_chunks(f, topics=topics, viz=viz):
+        for (topic, dec), log_time, data in batch:
+            yield topic, log_time, dec, data
+
+
+def iter_chunks(f: IO[bytes], *, topics: set[str] | None = None, viz: bool = False,
+                entry: Callable[[str, Callable[[bytes], Any]], Any] | None = None
+                ) -> Iterator[list[tuple[Any, int, bytes]]]:
+    """`iter_raw`'s messages a chunk at a time, each a list of (entry, log_time, data) where
+    a channel's entry is `entry(topic, decoder)`, made once per channel ((topic, decoder)
+    if not given): a replay at 50x real time cannot pay a generator step and a new tuple per
+    message per layer of the walk. A torn or corrupt chunk ends the walk (none of it given)."""
+    entries: dict[int, Any] = {}
     schema_names: dict[int, str] = {}
-    skipped: set[int] = set()  # channels not asked for: not even cut out of later chunks
-    message, schema, channel = Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL
-    get = decoders.get
-    for opcode, payload in _scan(f, skipped):
-        if opcode == message:
-            entry = get(payload[0])
-            if entry is not None:  # else a channel we chose to skip (or never saw)
-                yield entry[0], payload[2], entry[1], payload[4]
-        elif opcode == schema:
-            rec = _parse(opcode, payload)
+    make = entry or (lambda topic, dec: (topic, dec))
+    schema, channel, chunk, message = Opcode.SCHEMA, Opcode.CHANNEL, Opcode.CHUNK, \
+        Opcode.MESSAGE
+
+    def record(opcode: int, body: bytes) -> None:
+        if opcode == schema:
+            rec = _parse(opcode, body)
             schema_names[rec.id] = rec.name
         elif opcode == channel:
-            rec = _parse(opcode, payload)
+            rec = _parse(opcode, body)
             if topics is not None and rec.topic not in topics:
-                skipped.add(rec.id)
-                continue
+                return
             name = schema_names.get(rec.schema_id, "")
             cls = schemas.type_for_schema(name)
             if cls is None and name.startswith(schemas.SCHEMA_PREFIX):
                 raise ValueError(f"{rec.topic}: unknown message type {name!r}; "
                                  "the log is newer than this code")
             if cls is None and not viz:
-                skipped.add(rec.id)
-                continue
-            decoders[rec.id] = (rec.topic, codec.decoder(cls) if cls else
-                                functools.partial(RawMessage, name))
+                return
+            entries[rec.id] = make(rec.topic, codec.decoder(cls) if cls else
+                                   functools.partial(RawMessage, name))
+
+    for opcode, body in _top(f):
+        if opcode == chunk:
+            try:
+                data = _chunk_data(body)
+            except (_Torn, *_TAIL_ERRORS):
+                return  # everything before it has been returned
+            try:
+                batch = _chunk_messages(data, entries, record)
+            except (_Torn, struct.error):
+                return
+            if batch:
+                yield batch
+        elif opcode == message:
+            ch, log_time = _MSG_CH_TIME.unpack_from(body, 0)
+            e = entries.get(ch)
+            if e is not None:
+                yield [(e, log_time, body[22:])]
+        else:
+            record(opcode, body)
 
 
 def read_metadata(path: Path) -> dict[str, dict[str, str]]:
