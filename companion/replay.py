@@ -30,6 +30,7 @@ import gc
 import itertools
 import json
 import math
+import operator
 import os
 import sys
 import time
@@ -48,7 +49,17 @@ from companion.core.pipeline import Pipeline
 from companion.dynamics.frames import qangle
 from companion.logging import codec
 from companion.logging.reader import is_complete, iter_chunks, read_metadata
-from companion.msgs import TOPIC, Outputs, TickRecord
+from companion.msgs import (
+    TOPIC,
+    AttitudeSetpoint,
+    ControlDebug,
+    Diagnostic,
+    JointGoals,
+    ModeEvent,
+    Outputs,
+    StateEstimate,
+    TickRecord,
+)
 
 INPUT_TOPICS = {t for cls, t in TOPIC.items() if t.startswith("/in/")}
 OUTPUT_TOPICS = {t for cls, t in TOPIC.items() if t.startswith("/out/")}
@@ -321,6 +332,8 @@ class _Loop:
         self.rep, self.pipe, self.exact, self.collect = rep, pipe, exact, collect
         self.pending: dict[tuple[str, int], Any] = {}
         self.logged: dict[int, list[tuple[str, bytes]]] = {}
+        # ticks whose outputs had these topics (sorted, repeated as often as each came)
+        self.seen: dict[tuple[str, ...], int] = {}
         self.cur: tuple[Any, bytes, Outputs] | None = None  # the tick waiting for its outputs
         self.t_first: int | None = None
         self.t_last: int | None = None
@@ -416,6 +429,12 @@ class _Loop:
         self.logged.clear()
         self.rep.unconsumed_inputs += len(self.pending)
         self.pending.clear()
+        per_topic = self.rep.per_topic
+        for topics, n in self.seen.items():
+            self.rep.outputs_compared += n * len(topics)
+            for topic in topics:
+                per_topic[topic] = per_topic.get(topic, 0) + n
+        self.seen.clear()
         if self.rep.compare_ns:
             self.rep.compare_ns[-1] += time.perf_counter_ns() - a
 
@@ -441,18 +460,25 @@ class _Loop:
                     self._differ(rec.tick, k, topic, data, None)
         mine = _parts(out)
         rep.outputs_compared += 1
-        if codec.encode(out.record) != rec_bytes:
-            self._differ(rec.tick, t, TICK_TOPIC, rec_bytes, out.record)
-        logged.sort(key=_first)
-        if len(mine) == len(logged) and all(
-                x[0] == y[0] for x, y in zip(mine, logged, strict=True)):
-            per_topic = rep.per_topic
-            rep.outputs_compared += len(mine)
+        if len(logged) > 1:
+            logged.sort(key=_first)
+        topics = tuple([x[0] for x in mine])
+        if topics == tuple([y[0] for y in logged]):
+            # the same topics, as many of each: counted per tick, folded in by `finish`
+            seen = self.seen
+            seen[topics] = seen.get(topics, 0) + 1
+            # all at once (one orjson call); one by one only to tell which differ
+            if codec.encode_many([out.record, *[m for _, m in mine]]) == \
+                    b"[" + b",".join([rec_bytes, *[d for _, d in logged]]) + b"]":
+                return
+            if codec.encode(out.record) != rec_bytes:
+                self._differ(rec.tick, t, TICK_TOPIC, rec_bytes, out.record)
             for (topic, msg), (_, data) in zip(mine, logged, strict=True):
-                per_topic[topic] = per_topic.get(topic, 0) + 1
                 if codec.encode(msg) != data:
                     self._differ(rec.tick, t, topic, data, msg)
         else:
+            if codec.encode(out.record) != rec_bytes:
+                self._differ(rec.tick, t, TICK_TOPIC, rec_bytes, out.record)
             self._align(rec.tick, t, mine, logged)
 
     def _align(self, tick: int, t: int, mine: list, logged: list) -> None:
@@ -527,18 +553,30 @@ _OUTPUT_FIELDS = (("estimate", "/out/estimate"), ("setpoint", "/out/setpoint"),
                   ("joint_goals", "/out/joint_goals"), ("debug", "/out/control"))
 
 
-def _first(item: tuple) -> str:
-    return item[0]
+_first = operator.itemgetter(0)
+_CONTROL, _DIAG, _ESTIMATE, _JOINT_GOALS, _MODE_EVENT, _SETPOINT = (
+    TOPIC[ControlDebug], TOPIC[Diagnostic], TOPIC[StateEstimate], TOPIC[JointGoals],
+    TOPIC[ModeEvent], TOPIC[AttitudeSetpoint])
+assert sorted((_CONTROL, _DIAG, _ESTIMATE, _JOINT_GOALS, _MODE_EVENT, _SETPOINT)) == [
+    _CONTROL, _DIAG, _ESTIMATE, _JOINT_GOALS, _MODE_EVENT, _SETPOINT]  # _parts' order
 
 
 def _parts(out: Outputs) -> list[tuple[str, Any]]:
-    """(topic, message) of an Outputs' logged parts but the record, sorted by topic (stable:
-    events keep their order)."""
-    items = [(TOPIC[type(m)], m) for m in (out.estimate, out.setpoint, out.joint_goals,
-                                           out.debug) if m is not None]
-    items.extend(("/out/mode_event", ev) for ev in out.events)
-    items.extend(("/out/diag", d) for d in out.diagnostics)
-    items.sort(key=_first)
+    """(topic, message) of an Outputs' logged parts but the record, sorted by topic (events
+    and diagnostics in their order), as a stable sort by topic would give them."""
+    items = []
+    if out.debug is not None:
+        items.append((_CONTROL, out.debug))
+    if out.diagnostics:
+        items.extend([(_DIAG, d) for d in out.diagnostics])
+    if out.estimate is not None:
+        items.append((_ESTIMATE, out.estimate))
+    if out.joint_goals is not None:
+        items.append((_JOINT_GOALS, out.joint_goals))
+    if out.events:
+        items.extend([(_MODE_EVENT, ev) for ev in out.events])
+    if out.setpoint is not None:
+        items.append((_SETPOINT, out.setpoint))
     return items
 
 

@@ -87,6 +87,33 @@ def encode(msg: Any) -> bytes:
 _NONFINITE_SEEN: set[type] = set()
 
 
+def encode_many(msgs: list) -> bytes:
+    """`b"[" + b",".join(encode(m) for m in msgs) + b"]"`: the messages written by one orjson
+    call (the replay compares a tick's outputs at once), on `encode`'s fast path with the
+    `null`s counted over all of them; if they do not add up, each is encoded on its own."""
+    parts = []
+    append = parts.append
+    for m in msgs:
+        cls = type(m)
+        if cls in _NONFINITE_SEEN:
+            append(_PLAINERS[cls](m))
+        else:
+            to_dict = _DICTERS.get(cls)
+            append(m if to_dict is None else to_dict(m))
+    data = orjson.dumps(parts)
+    if b"null" in data:
+        nulls = 0
+        for m in msgs:
+            count = _NONE_COUNTERS.get(type(m))
+            if count is None:
+                nulls = -1
+                break
+            nulls += count(m)
+        if data.count(b"null") != nulls:
+            return b"[" + b",".join([encode(m) for m in msgs]) + b"]"
+    return data
+
+
 def _nonfinite_text(x: float) -> str:
     return NAN_TEXT if x != x else (POS_INF_TEXT if x > 0 else NEG_INF_TEXT)
 

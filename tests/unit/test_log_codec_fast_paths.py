@@ -89,6 +89,17 @@ def test_a_type_seen_with_nan_keeps_encoding_finite_messages_exactly():
     assert codec.encode(big) == orjson.dumps(big)
 
 
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_encode_many_equals_the_messages_encoded_one_by_one(data):
+    """A tick's outputs at once (replay): NaN, infinities, None and "null" strings anywhere
+    among them, in types seen with NaN before or not."""
+    batch = data.draw(st.lists(st.sampled_from(TYPES).flatmap(_strategy), max_size=6))
+    joined = b"[" + b",".join([slow(m) for m in batch]) + b"]"
+    assert codec.encode_many(batch) == joined
+    assert codec.encode_many(batch) == joined  # again, with the types now seen
+
 @pytest.mark.parametrize("cls", TYPES, ids=lambda c: c.__name__)
 @settings(max_examples=10, deadline=None)
 @given(data=st.data())
