@@ -6,9 +6,9 @@ A hover stream with the profile's rates (IMU 250 Hz, mocap 240 Hz arriving 6 ± 
 pose replays 1-2 IMU samples) is fed in arrival order; one tick is everything that arrived in one
 4 ms period (one IMU sample and usually one pose). Peers in the same run, on the same stream:
 - `noreplay`: the same filter with latency compensation off (what the rewind-replay costs);
-- `stock_update`: the same filter with filterpy's own `update` (scipy.linalg.inv of S), which is
-  the reason `ErrorStateKF.update` uses numpy: with scipy's default OpenMP pool it costs ~1 ms
-  on this loaded box; run with OMP_NUM_THREADS unset-to-default to see it.
+- `filterpy_update`: one pose update by filterpy's own `ExtendedKalmanFilter.update`
+  (scipy.linalg.inv of S) on the filter's covariance, against the compiled Joseph-form update
+  (`ekf_kernels.update_pose`) on the same P and innovation.
 `tick_replay2_*` are the ticks whose pose replayed 2 IMU samples (the brief's 120 µs budget case).
 Wall-clock timings vary with the load of the shared box; the JSON carries the load average.
 """
@@ -66,16 +66,33 @@ def stream(seconds: float, seed: int = 0, imu_latency_ns: int = 2_000_000):
     return ev
 
 
-class _StockKF(ErrorStateKF):
-    update = ExtendedKalmanFilter.update  # filterpy's own, with scipy.linalg.inv
+def update_peer(ekf: Ekf, n: int = 2000) -> dict:
+    """filterpy's update against ours, one pose on the filter's present covariance."""
+    from companion.estimation import ekf_kernels
+
+    cfg = ekf.cfg
+    y = (1e-4, -2e-4, 1e-4, 1e-3, -1e-3, 5e-4)
+    R = np.array([cfg.mocap_pos_std_m ** 2] * 3 + [cfg.mocap_att_std_rad ** 2] * 3)
+    ref = ErrorStateKF(cfg, G)
+    z = np.array(y).reshape(6, 1)
+    clock = time.perf_counter_ns
+    ours, theirs = [], []
+    for _ in range(n):
+        P = ekf.covariance
+        t0 = clock()
+        ekf_kernels.update_pose(P, R, y)
+        ours.append(clock() - t0)
+        ref.P = P
+        ref.x[:] = 0.0
+        t0 = clock()
+        ExtendedKalmanFilter.update(ref, z, ref.hjacobian, ref.hx)
+        theirs.append(clock() - t0)
+    return {"update_kernel_p50_us": float(np.percentile(ours, 50)) * 1e-3,
+            "filterpy_update_p50_us": float(np.percentile(theirs, 50)) * 1e-3}
 
 
-def measure(ev, cfg: EkfConfig, stock: bool = False) -> dict:
+def measure(ev, cfg: EkfConfig) -> dict:
     ekf = Ekf(cfg, G)
-    if stock:
-        kf = _StockKF(cfg, G)
-        kf.nom, kf.P = ekf.kf.nom, ekf.kf.P
-        ekf.kf = kf
     pred, upd, tick, replayed, tick_replayed = [], [], [], [], []
     clock = time.perf_counter_ns
     i, k = 0, 0
@@ -91,7 +108,7 @@ def measure(ev, cfg: EkfConfig, stock: bool = False) -> dict:
                 dt = clock() - t0
                 pred.append(dt)
             else:
-                newest = ekf._t_ns
+                newest = ekf.time_ns
                 t0 = clock()
                 ekf.on_mocap(msg)
                 dt = clock() - t0
@@ -119,7 +136,7 @@ def measure(ev, cfg: EkfConfig, stock: bool = False) -> dict:
             "tick_p99_us": float(np.percentile(t, 99)),
             "tick_max_us": float(t.max()),
             "replayed_imu_samples_mean": float(np.mean(replayed[warm:])),
-            "accepted": ekf.counters.accepted, "gated": ekf.counters.gated}
+            "accepted": ekf.counters.accepted, "gated": ekf.counters.gated, "ekf": ekf}
 
 
 def main() -> None:
@@ -134,14 +151,13 @@ def main() -> None:
     res.update({k: res2[k] for k in ("tick_replay2_p50_us", "tick_replay2_p99_us",
                                      "tick_replay2_count")})
     peer = measure(ev, EkfConfig(latency_compensation=False))
-    stock = measure(ev, EkfConfig(), stock=True)
-    out = dict(res)
+    upd = update_peer(res.pop("ekf"))
+    out = dict(res) | upd
     out.update({f"noreplay_{k}": v for k, v in peer.items()
                 if k.endswith("_us") and "replay2" not in k})
-    out.update({f"stock_update_{k}": v for k, v in stock.items()
-                if k.endswith("_us") and "replay2" not in k})
     out["ratio_tick_p50_vs_noreplay"] = res["tick_p50_us"] / peer["tick_p50_us"]
-    out["ratio_update_p50_vs_stock_update"] = res["update_p50_us"] / stock["update_p50_us"]
+    out["ratio_filterpy_update_vs_kernel_p50"] = (upd["filterpy_update_p50_us"]
+                                                  / upd["update_kernel_p50_us"])
     out["budget_tick_p50_us"] = 120.0
     out["load_avg_1min"] = os.getloadavg()[0]
     out["omp_threads_env"] = os.environ.get("OMP_NUM_THREADS", "")

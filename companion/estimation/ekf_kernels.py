@@ -116,8 +116,16 @@ def strapdown(nom, gyro, accel, dt, g, F):
 @_jit
 def propagate(F, P, Q):
     """F P Fᵀ + Q, symmetric by construction, for F with non-zeros only in its pattern."""
+    out = np.empty((15, 15))
+    propagate_into(F, P, Q, np.empty((15, 15)), out)
+    return out
+
+
+@_jit
+def propagate_into(F, P, Q, M, out):
+    """`propagate` into `out`, which may be P itself (P is read only into M = F P, the
+    workspace, before anything is written to `out`)."""
     start, col = F_START, F_COL
-    M = np.empty((15, 15))  # F P
     for i in range(15):
         for j in range(15):
             s = 0.0
@@ -125,7 +133,6 @@ def propagate(F, P, Q):
                 c = col[k]
                 s += F[i, c] * P[c, j]
             M[i, j] = s
-    out = np.empty((15, 15))
     for i in range(15):
         for j in range(i, 15):
             s = 0.0
@@ -135,7 +142,6 @@ def propagate(F, P, Q):
             s += Q[i, j]
             out[i, j] = s
             out[j, i] = s
-    return out
 
 
 @_jit

@@ -18,6 +18,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from companion.config.params import EkfConfig
 from companion.dynamics import frames as quat
+from companion.estimation import ekf_core as core
 from companion.estimation.ekf import Ekf, ErrorStateKF
 from companion.msgs import Header, ImuSample, MocapPose
 
@@ -305,6 +306,32 @@ def test_deterministic():
     s = Sensors(duration_s=2.0, seed=7)
     a, b = run(s), run(s)
     assert a.estimates == b.estimates
+
+
+def test_the_rewind_buffer_grows_and_compacts_without_changing_the_estimates():
+    """A history of 1 s (~370 snapshots) in a buffer started at its smallest (grown 2x, twice)
+    and in one with room to spare (compacted to its front now and then): the same estimates
+    and covariances, to the bit."""
+    cfg = EkfConfig(history_s=1.0)
+    events, _ = make_events(Sensors(duration_s=6.0, seed=4))
+    small, big = Ekf(cfg, G, history_capacity=0), Ekf(cfg, G, history_capacity=600)
+    first = len(small._st["HI"])
+    compactions, start = 0, 0
+    for i, (_, kind, msg) in enumerate(events):
+        for ekf in (small, big):
+            if kind == 0:
+                ekf.on_imu(msg)
+            else:
+                ekf.on_mocap(msg)
+        compactions += big._I[core.I_START] < start
+        start = big._I[core.I_START]
+        if i % 97 == 0:
+            t = msg.header.recv_ns
+            assert small.estimate(t, hdr(t)) == big.estimate(t, hdr(t))
+            assert np.array_equal(small.covariance, big.covariance)
+    assert len(small._st["HI"]) == 4 * first and len(big._st["HI"]) == 600
+    assert compactions >= 5 and big._I[core.I_LEN] > 300
+    assert small.counters == big.counters and small.counters.accepted > 600
 
 
 # ------------------------------------------------------------------------------ interface
