@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import enum
 import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,6 +128,10 @@ class ArmModel:
         self._qva[0:nq] = pin.neutral(self.model)
         self._q, self._v, self._a = (self._qva[0:nq], self._qva[nq:nq + nv],
                                      self._qva[nq + nv:])
+        # the tick's inputs written into the buffer as raw doubles: 24 floats into a numpy
+        # slice cost ~1.5 us of conversions, packed ~0.3 us (the same values)
+        self._qva_buf = memoryview(self._qva).cast("B")
+        self._tick_in = struct.Struct(f"={len(self._qva) - _ARM_Q0}d")  # native order
         self._tmp3 = np.zeros(3)
         self._g_w = np.array([0.0, 0.0, -gravity_mps2])
         self._fext = pin.StdVec_Force()
@@ -250,7 +255,8 @@ class ArmModel:
         linear velocity 0), the root's wrench negated rather than multiplied by -I. The same
         numbers, but for a component that is exactly zero, whose sign the product may flip:
         such a result takes the product."""
-        self._qva[_ARM_Q0:] = (*q, 0.0, 0.0, 0.0, *omega_b, *qd, *a_app_b, *domega_b, *qdd)
+        self._tick_in.pack_into(self._qva_buf, 8 * _ARM_Q0, *q, 0.0, 0.0, 0.0, *omega_b, *qd,
+                                *a_app_b, *domega_b, *qdd)
         t = pin.rnea(self.model, self._rdata, self._q, self._v, self._a)[0:6]
         fx, fy, fz, nx, ny, nz = w = t.tolist()
         if 0.0 in w:
