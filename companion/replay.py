@@ -372,7 +372,7 @@ class _Loop:
                 rec = dec(data)
                 inputs = []
                 for key in rec.consumed:
-                    msg = pop(tuple(key), None)
+                    msg = pop(key, None)  # (source, seq): the decoder makes tuples
                     if msg is None:
                         rep.missing_inputs += 1
                     else:

@@ -308,6 +308,15 @@ def _converter(hint: Any) -> Conv:
                 return _float_tuple
             if conv is None:
                 return tuple
+            n = getattr(conv, "plain_len", None)
+            if n is not None:
+                # tuples of ints and strings (TickRecord.consumed): unpacked in a comprehension,
+                # which checks the length (ValueError) without a call per element
+                names = ", ".join(f"x{i}" for i in range(n)) + ("," if n == 1 else "")
+                env: dict[str, Any] = {}
+                exec(f"def plain_tuples(xs):\n    return tuple([({names}) for {names} in xs])\n",
+                     env)
+                return env["plain_tuples"]
             return lambda xs: tuple(map(conv, xs))
         convs = [_converter(a) for a in args]
         n = len(convs)
@@ -327,6 +336,7 @@ def _converter(hint: Any) -> Conv:
                     raise ValueError(f"expected {n} values, got {len(xs)}")
                 return tuple(xs)
 
+            fixed_plain.plain_len = n
             return fixed_plain
 
         def fixed(xs: list) -> tuple:
@@ -414,17 +424,22 @@ def _dataclass_decoder(cls: type) -> Callable[[dict], Any]:
     """dict -> `cls`, generated as straight-line source: nested messages inlined, slots set
     directly (about 3x faster than a generic loop, which matters for replay at many times real
     time)."""
-    if cls in _DECODERS:
-        return _DECODERS[cls]
+    if cls not in _DECODERS:
+        _DECODERS[cls], _BYTES_DECODERS[cls] = _generate_decoders(cls)
+    return _DECODERS[cls]
+
+
+def _generate_decoders(cls: type) -> tuple[Callable[[dict], Any], Callable[[bytes], Any]]:
+    """dict -> `cls` and bytes -> `cls`: the same body, the second parsing the JSON first (one
+    call less per message in a replay)."""
     env: dict[str, Any] = {"_float": _float, "_float_tuple": _float_tuple, "_missing": object(),
-                           "_new": object.__new__, "_F": float}
+                           "_new": object.__new__, "_F": float, "_loads": orjson.loads}
     lines: list[str] = []
     out = _emit(cls, "d", env, lines, [0])
-    src = "def decode_obj(d):\n" + "".join(f"    {ln}\n" for ln in lines) + \
-        f"    return {out}\n"
+    body = "".join(f"    {ln}\n" for ln in lines) + f"    return {out}\n"
+    src = f"def decode_obj(d):\n{body}\ndef decode_bytes(data):\n    d = _loads(data)\n{body}"
     exec(compile(src, f"<decoder {cls.__name__}>", "exec"), env)
-    _DECODERS[cls] = env["decode_obj"]
-    return env["decode_obj"]
+    return env["decode_obj"], env["decode_bytes"]
 
 
 _BYTES_DECODERS: dict[type, Callable[[bytes], Any]] = {}
@@ -432,16 +447,8 @@ _BYTES_DECODERS: dict[type, Callable[[bytes], Any]] = {}
 
 def decoder(cls: type) -> Callable[[bytes], Any]:
     """A bytes -> `cls` function (built once per type; use it in loops)."""
-    dec = _BYTES_DECODERS.get(cls)
-    if dec is None:
-        obj = _dataclass_decoder(cls)
-        loads = orjson.loads
-
-        def dec(data: bytes) -> Any:
-            return obj(loads(data))
-
-        _BYTES_DECODERS[cls] = dec
-    return dec
+    _dataclass_decoder(cls)
+    return _BYTES_DECODERS[cls]
 
 
 def decode(data: bytes | bytearray | memoryview | str, cls: type) -> Any:
