@@ -50,6 +50,7 @@ _TAIL_ERRORS = (McapError, ValueError, struct.error, EOFError, IndexError, Runti
 _OP_LEN = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _MSG_CH_TIME = struct.Struct("<H4xQ")  # channel id, log time
+_MSG_RECORD_HEAD = struct.Struct("<BQH4xQ")  # opcode, length, then a message's channel, log time
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _U64 = struct.Struct("<Q")
 MAGIC = b"\x89MCAP0\r\n"
@@ -171,16 +172,21 @@ def _chunk_messages(data: bytes, entries: dict[int, Any],
     append = out.append
     get = entries.get
     pos, end = 0, len(data)
-    op_len, msg_head = _OP_LEN.unpack_from, _MSG_CH_TIME.unpack_from
+    # a message's opcode, length, channel and log time in one unpack (any record long enough
+    # is read so; the fields past a shorter record's opcode and length are never used)
+    op_len, head = _OP_LEN.unpack_from, _MSG_RECORD_HEAD.unpack_from
+    last = end - _MSG_RECORD_HEAD.size
     message = Opcode.MESSAGE
     while pos < end:
-        opcode, length = op_len(data, pos)
+        if pos <= last:
+            opcode, length, ch, log_time = head(data, pos)
+        else:
+            (opcode, length), ch, log_time = op_len(data, pos), 0, 0
         body = pos + 9
         pos = body + length
         if pos > end:
             raise _Torn
         if opcode == message:
-            ch, log_time = msg_head(data, body)
             e = get(ch)
             if e is not None:
                 append((e, log_time, data[body + 22:pos]))
