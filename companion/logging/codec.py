@@ -80,6 +80,7 @@ def encode(msg: Any) -> bytes:
                 return orjson.dumps(_plain(msg))
             # a type that holds NaN once (a field not in use) mostly does: skip the first try
             _NONFINITE_SEEN.add(cls)
+            _PART[cls] = plain
             data = orjson.dumps(plain(msg))
     return data
 
@@ -91,16 +92,10 @@ def encode_many(msgs: list) -> bytes:
     """`b"[" + b",".join(encode(m) for m in msgs) + b"]"`: the messages written by one orjson
     call (the replay compares a tick's outputs at once), on `encode`'s fast path with the
     `null`s counted over all of them; if they do not add up, each is encoded on its own."""
-    parts = []
-    append = parts.append
-    for m in msgs:
-        cls = type(m)
-        if cls in _NONFINITE_SEEN:
-            append(_PLAINERS[cls](m))
-        else:
-            to_dict = _DICTERS.get(cls)
-            append(m if to_dict is None else to_dict(m))
-    data = orjson.dumps(parts)
+    try:
+        data = orjson.dumps([_PART[type(m)](m) for m in msgs])
+    except KeyError:  # not a message type
+        return b"[" + b",".join([encode(m) for m in msgs]) + b"]"
     if b"null" in data:
         nulls = 0
         for m in msgs:
@@ -108,10 +103,15 @@ def encode_many(msgs: list) -> bytes:
             if count is None:
                 nulls = -1
                 break
-            nulls += count(m)
+            if count is not _no_nones:
+                nulls += count(m)
         if data.count(b"null") != nulls:
             return b"[" + b",".join([encode(m) for m in msgs]) + b"]"
     return data
+
+
+def _same(m: Any) -> Any:
+    return m
 
 
 def _nonfinite_text(x: float) -> str:
@@ -245,7 +245,10 @@ def _none_counter(cls: type) -> Callable[[Any], int] | None:
             if sub is None:
                 return None
             env[f"_n_{f.name}"] = sub
-            if _optional(hint):
+            if sub is _no_nones:  # a message that holds no None (the header)
+                if _optional(hint):
+                    terms.append(f"(m.{f.name} is None)")
+            elif _optional(hint):
                 terms.append(f"(1 if (v := m.{f.name}) is None else _n_{f.name}(v))")
             else:
                 terms.append(f"_n_{f.name}(m.{f.name})")
@@ -253,9 +256,16 @@ def _none_counter(cls: type) -> Callable[[Any], int] | None:
             return None
         elif _optional(hint):
             terms.append(f"(m.{f.name} is None)")
-    src = "def count(m):\n    return " + (" + ".join(terms) if terms else "0") + "\n"
+    if not terms:
+        return _no_nones
+    src = "def count(m):\n    return " + " + ".join(terms) + "\n"
     exec(compile(src, f"<none counter {cls.__name__}>", "exec"), env)
     return env["count"]
+
+
+def _no_nones(m: Any) -> int:
+    """The None count of a type that cannot hold one (callers may skip the call)."""
+    return 0
 
 
 # ---------------------------------------------------------------- decode
@@ -465,10 +475,14 @@ def to_plain(msg: Any) -> Any:
 _NONE_COUNTERS: dict[type, Callable[[Any], int]] = {}
 _PLAINERS: dict[type, Callable[[Any], Any]] = {}
 _DICTERS: dict[type, Callable[[Any], dict]] = {}
+_PART: dict[type, Callable[[Any], Any]] = {}
 for _cls in MESSAGE_TYPES.values():
     _dataclass_decoder(_cls)
     _PLAINERS[_cls] = _plainer(_cls)
     if (_to_dict := _dicter(_cls)) is not None:
         _DICTERS[_cls] = _to_dict
+    # what encode_many hands orjson for a message: its plain form once the type has held a
+    # non-finite float (set by encode), else its dict, else the message itself
+    _PART[_cls] = _to_dict or _same
     if (_counter := _none_counter(_cls)) is not None:
         _NONE_COUNTERS[_cls] = _counter
