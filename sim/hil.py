@@ -24,8 +24,9 @@ SET_ATTITUDE_TARGET received (`sp_*`), PX4's mode, arming and failsafe changes (
 commands answered (`cmd_*`), the servos' joint angles (`arm_q`, on the truth's clock).
 
 One asyncio loop: the physics runs in steps due by the clock (catching up at most
-`MAX_CATCHUP_S` after a host stall, the rest skipped and counted), the NatNet command port on the
-same loop, the servo emulator in its own thread.
+`MAX_CATCHUP_S` after a host stall, the rest skipped and counted; the largest lag behind the
+wall clock is saved with the truth, `lag_max_ns`), the NatNet command port on the same loop,
+the servo emulator in its own thread.
 """
 
 from __future__ import annotations
@@ -125,6 +126,7 @@ class HilSim:
         self.truth_p: list[tuple] = []
         self.truth_q: list[tuple] = []
         self.truth_arm_q: list[tuple] = []
+        self.lag_max_ns = 0  # the plant's largest lag behind the wall clock (see run)
         self.px4.setpoints = []  # the peer's view, for the fault tests (see the docstring)
         self.px4_states: list[tuple] = []  # (sim ns, main mode, sub mode, armed, failsafe)
 
@@ -247,6 +249,9 @@ class HilSim:
                     self.skipped_steps += due - max_due
                     k += due - max_due
                     due = max_due
+                lag = now - k * dt  # how far the plant is behind the wall clock
+                if lag > self.lag_max_ns:
+                    self.lag_max_ns = lag
                 for _ in range(due):
                     self._step(k)
                     k += 1
@@ -264,7 +269,8 @@ class HilSim:
         np.savez(path, t_ns=np.asarray(self.truth_t, dtype=np.int64),
                  p_w=np.asarray(self.truth_p), q_wb=np.asarray(self.truth_q),
                  tip_w=np.asarray(self.truth_tip), arm_q=np.asarray(self.truth_arm_q),
-                 skipped_steps=self.skipped_steps, steps=self.steps, **self.peer_view())
+                 skipped_steps=self.skipped_steps, steps=self.steps, lag_max_ns=self.lag_max_ns,
+                 **self.peer_view())
 
     def peer_view(self) -> dict[str, np.ndarray]:
         """What the companion did, as the peers saw it, on the truth's (monotonic) clock."""

@@ -24,8 +24,8 @@ def tip_errors(r: RunResult) -> dict:
     a = r.trace.arrays()
     comp = r.scenario.companion
     # judged in the true plane (the companion may only have a prior of it)
-    normals = {s.name: _normal(s.inclination_deg, s.azimuth_deg) for s in comp.surfaces}
-    normals |= {p.name: _normal(p.inclination_deg, p.azimuth_deg)
+    normals = {s.name: plane_normal(s.inclination_deg, s.azimuth_deg) for s in comp.surfaces}
+    normals |= {p.name: plane_normal(p.inclination_deg, p.azimuth_deg)
                 for p in r.scenario.profile.planes}
     modes = np.asarray(r.trace.mode)
     tasks = a["task"]
@@ -34,20 +34,7 @@ def tip_errors(r: RunResult) -> dict:
     for k in np.unique(tasks[drawing]):
         sel = np.flatnonzero(drawing & (tasks == k))
         n = normals[comp.mission[k].surface]
-        P = np.eye(3) - np.outer(n, n)  # onto the surface plane
-        ref = a["tip_ref"][sel] @ P
-        tip = a["tip_true"][sel] @ P
-        w = 250  # ticks either side
-        for j in range(len(sel)):
-            lo, hi = max(0, j - w), min(len(sel), j + w)
-            seg0, seg1 = ref[lo:hi - 1], ref[lo + 1:hi]
-            if len(seg0) == 0:
-                errs.append(float(np.linalg.norm(tip[j] - ref[j])))
-                continue
-            d = seg1 - seg0
-            L2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-18)
-            u = np.clip(np.einsum("ij,ij->i", tip[j] - seg0, d) / L2, 0.0, 1.0)
-            errs.append(float(np.min(np.linalg.norm(seg0 + u[:, None] * d - tip[j], axis=1))))
+        errs.extend(curve_errors(a["tip_ref"][sel], a["tip_true"][sel], n))
         contact.extend(a["pen_force_n"][sel] > 0.0)
     if not errs:
         return {}
@@ -58,6 +45,25 @@ def tip_errors(r: RunResult) -> dict:
             "strokes_drawn": int(len(np.unique(tasks[drawing]))),
             "pen_contact_frac": float(np.mean(contact)),
             "drawing_s": len(e) / comp.tick_hz}
+
+
+def curve_errors(ref: np.ndarray, tip: np.ndarray, n: np.ndarray, w: int = 250) -> list[float]:
+    """Per tick, the distance in the plane of normal n from the tip to the reference polyline
+    (point to segment, over the `w` ticks either side)."""
+    P = np.eye(3) - np.outer(n, n)  # onto the surface plane
+    ref, tip = ref @ P, tip @ P
+    errs = []
+    for j in range(len(ref)):
+        lo, hi = max(0, j - w), min(len(ref), j + w)
+        seg0, seg1 = ref[lo:hi - 1], ref[lo + 1:hi]
+        if len(seg0) == 0:
+            errs.append(float(np.linalg.norm(tip[j] - ref[j])))
+            continue
+        d = seg1 - seg0
+        L2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-18)
+        u = np.clip(np.einsum("ij,ij->i", tip[j] - seg0, d) / L2, 0.0, 1.0)
+        errs.append(float(np.min(np.linalg.norm(seg0 + u[:, None] * d - tip[j], axis=1))))
+    return errs
 
 
 def inclination(r: RunResult) -> dict:
@@ -145,7 +151,7 @@ def objects(r: RunResult) -> dict:
     return out
 
 
-def _normal(incl_deg: float, az_deg: float) -> np.ndarray:
+def plane_normal(incl_deg: float, az_deg: float) -> np.ndarray:
     g, z = math.radians(incl_deg), math.radians(az_deg)
     return np.array([math.sin(g) * math.cos(z), math.sin(g) * math.sin(z), math.cos(g)])
 

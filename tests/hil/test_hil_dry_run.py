@@ -13,7 +13,6 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 
@@ -21,7 +20,7 @@ import pytest
 
 from companion.app import run_sim
 from sim.hil_metrics import hil_track_error, skip_unless_real_time
-from sim.peers import free_udp_ports
+from sim.peers import start_serve
 
 MISSION = ("mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 3.5}, "
            "{kind: goto, target_w: [0.6, 0.3, 1.1]}, "
@@ -30,22 +29,10 @@ MISSION = ("mission=[{kind: hover, target_w: [0, 0, 1], duration_s: 3.5}, "
 
 @pytest.mark.timeout(180)
 def test_hil_dry_run_flies_like_lockstep(tmp_path):
-    px4, cmd, data = free_udp_ports(3)
-    link = str(tmp_path / "servo")
-    truth = tmp_path / "truth.npz"
     log = tmp_path / "run.mcap"
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "sim", "serve", "--scenario", "waypoint-box", "--seed", "3",
-         "--set", MISSION, "--px4-url", f"udpout:127.0.0.1:{px4}",
-         "--natnet-command-port", str(cmd), "--natnet-data-port", str(data),
-         "--servo-link", link, "--duration", "60", "--truth", str(truth)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    sim, run, truth = start_serve(tmp_path, "waypoint-box", 3, MISSION, 60)
+    done = threading.Event()
     try:
-        deadline = time.monotonic() + 30
-        while not (tmp_path / "servo").exists():  # the peer is up once its pty link exists
-            assert sim.poll() is None, sim.stdout.read()
-            assert time.monotonic() < deadline, "sim serve did not come up"
-            time.sleep(0.1)
         notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)  # as systemd listens
         notify.bind(str(tmp_path / "notify"))
         notify.settimeout(0.2)
@@ -56,17 +43,11 @@ def test_hil_dry_run_flies_like_lockstep(tmp_path):
                 with contextlib.suppress(TimeoutError):
                     notes.append(notify.recv(512).decode())
 
-        done = threading.Event()
         listener = threading.Thread(target=listen, daemon=True)
         listener.start()
         env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify"), WATCHDOG_USEC="1000000")
-        svc = subprocess.run(
-            [sys.executable, "-m", "companion.cli", "run", "--config", "configs/hil.yaml",
-             "--set", MISSION, "--set", f"live.px4.url=udpin:127.0.0.1:{px4}",
-             "--set", f"live.mocap.command_port={cmd}", "--set", f"live.mocap.data_port={data}",
-             "--set", f"live.servo.port={link}", "--set", "live.land_wait_s=0.5",
-             "--log", str(log)],
-            capture_output=True, text=True, timeout=120, env=env)
+        svc = subprocess.run(run + ["--log", str(log)], capture_output=True, text=True,
+                             timeout=120, env=env)
     finally:
         done.set()
         sim.terminate()
@@ -90,30 +71,6 @@ def test_hil_dry_run_flies_like_lockstep(tmp_path):
         assert hil[key] <= 1.5 * lock[key] + 0.001, (key, hil, lock[key])
 
 
-def _sim_serve(tmp_path, px4, cmd, data, name, *extra):
-    link = str(tmp_path / f"servo-{name}")
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "sim", "serve", "--scenario", "waypoint-box", "--seed", "3",
-         "--set", MISSION, *extra, "--px4-url", f"udpout:127.0.0.1:{px4}",
-         "--natnet-command-port", str(cmd), "--natnet-data-port", str(data),
-         "--servo-link", link, "--duration", "90"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 30
-    while not os.path.exists(link):
-        assert sim.poll() is None, sim.stdout.read()
-        assert time.monotonic() < deadline, "sim serve did not come up"
-        time.sleep(0.1)
-    return sim, link
-
-
-def _companion(px4, cmd, data, link, log):
-    return [sys.executable, "-m", "companion.cli", "run", "--config", "configs/hil.yaml",
-            "--set", MISSION, "--set", f"live.px4.url=udpin:127.0.0.1:{px4}",
-            "--set", f"live.mocap.command_port={cmd}", "--set", f"live.mocap.data_port={data}",
-            "--set", f"live.servo.port={link}", "--set", "live.land_wait_s=0.5",
-            "--log", str(log)]
-
-
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_kill_9_in_flight_then_the_restarted_service_recovers_its_log_and_flies(tmp_path):
@@ -123,14 +80,13 @@ def test_kill_9_in_flight_then_the_restarted_service_recovers_its_log_and_flies(
     recovers the torn log before it flies, says so in its log, and completes the mission."""
     from companion.logging.reader import is_complete, read_log
 
-    px4, cmd, data = free_udp_ports(3)
     first, second = tmp_path / "flight-1.mcap", tmp_path / "flight-2.mcap"
-    sim, link = _sim_serve(tmp_path, px4, cmd, data, "a")
+    sim, run, _truth = start_serve(tmp_path, "waypoint-box", 3, MISSION, 90, name="a")
     try:
         # its own process group: the kill takes the logger process with it, as a power loss,
         # the OOM killer or systemd's final SIGKILL of the unit's cgroup does (the service alone
         # killed, its logger process still finishes the file)
-        svc = subprocess.Popen(_companion(px4, cmd, data, link, first), stdout=subprocess.PIPE,
+        svc = subprocess.Popen(run + ["--log", str(first)], stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True, start_new_session=True)
         lines = []
         for line in svc.stdout:  # until it flies, then two more seconds
@@ -147,10 +103,10 @@ def test_kill_9_in_flight_then_the_restarted_service_recovers_its_log_and_flies(
         sim.communicate(timeout=30)
     assert not is_complete(first)
 
-    sim, link = _sim_serve(tmp_path, px4, cmd, data, "b")
+    sim, run, _truth = start_serve(tmp_path, "waypoint-box", 3, MISSION, 90, name="b")
     try:
-        again = subprocess.run(_companion(px4, cmd, data, link, second), capture_output=True,
-                               text=True, timeout=150)
+        again = subprocess.run(run + ["--log", str(second)], capture_output=True, text=True,
+                               timeout=150)
     finally:
         sim.terminate()
         sim.communicate(timeout=30)
@@ -177,14 +133,13 @@ def test_nan_imu_over_the_wire_is_refused_and_the_flight_goes_on(tmp_path):
     from companion.logging.reader import read_log
     from companion.msgs import AttitudeSetpoint
 
-    px4, cmd, data = free_udp_ports(3)
     windows = ",".join(f"[{t},0.03]" for t in range(2, 120))
     log = tmp_path / "nan.mcap"
-    sim, link = _sim_serve(tmp_path, px4, cmd, data, "nan",
-                           "--set", f"sim.faults.imu_corrupt=[{windows}]")
+    sim, cmd, _truth = start_serve(tmp_path, "waypoint-box", 3, MISSION, 90,
+                                   "--set", f"sim.faults.imu_corrupt=[{windows}]")
     try:
-        run = subprocess.run(_companion(px4, cmd, data, link, log), capture_output=True,
-                             text=True, timeout=150)
+        run = subprocess.run(cmd + ["--log", str(log)], capture_output=True, text=True,
+                             timeout=150)
     finally:
         sim.terminate()
         sim.communicate(timeout=30)
