@@ -61,6 +61,16 @@ What is implemented, law by law, and where it departs from the paper's text:
 - Arm terms: its force enters eq. 19 (above) and the lateral load; its torque about x_r is carried
   by the wheels (eq. 12, 4th row) and sets the normal force needed to keep both loaded; the rest
   is returned as `arm_torque_ff_b` for the torque feed-forward (control/torque_ff.py).
+- Not in the paper: the heading's torque. PX4 holds body yaw weakly (its rotor-drag authority,
+  served last by the mixer), and on a wall the thrust axis leans ~145-165 deg from the normal
+  while it presses, so a turn about the normal is mostly body yaw: the arm's weight ahead of the
+  axle (~0.1 N m at a 30 deg heading) ran the heading 9-15 deg past the heading band, the side
+  load outgrew the pressing and the thrust margin ran out (5 of 10 wall circles). Two terms:
+  every torque the rotors must meet is moved off body z onto body x (roll, ~10x stiffer in
+  PX4) by adding a torque about x_r, which the wheels carry (`_heading_torque_by_roll`; the
+  normal force keeps both wheels loaded under it); and a heading loop of our own on top of
+  PX4's (`heading_kp_nm`, `heading_kd_nms`), weighted by the yaw share of the heading, cos^2
+  beta, which is what PX4 holds weakly.
 """
 
 from __future__ import annotations
@@ -129,6 +139,11 @@ class TerrestrialConfig:
                                 "the wheels press for the side load at the heading the setpoint "
                                 "turns to within this (PX4's pitch, and so the pressing, lags "
                                 "the turn)")
+    heading_kp_nm: float = param(1.5, "N m/rad", 0.0, 20.0,
+                                 "heading loop on a surface: torque about the normal per rad "
+                                 "of heading error, on top of PX4's own")
+    heading_kd_nms: float = param(0.3, "N m s/rad", 0.0, 5.0,
+                                  "... and per rad/s of turn rate error (damping)")
     heading_band_deg: float = param(40.0, "deg", 0.0, 90.0,
                                     "on a slope, the heading setpoint stays within this of "
                                     "uphill or downhill (a sideways heading hangs the weight "
@@ -287,6 +302,24 @@ def solve_thrust_pitch(a0: float, n0: float, mu_s: float, f_req: float, u18: flo
                          abs(need) - abs(fx))
 
 
+def _heading_torque_by_roll(torque_b: Vec3, x_r_b: Vec3) -> float:
+    """The multiple of x_r (the wheels carry any torque about it, eq. 12's 4th row) to add to
+    the torque the rotors must meet, `torque_b` less its x_r part, so that none of it is left
+    about z_b: PX4 holds body yaw weakly (MC_YAW_P 2.8 on the drag torque, and the mixer serves
+    it last) and `TorqueFeedForward` does not send it. On a wall the thrust axis leans
+    beta ~ 145 deg from the normal, so a torque about the normal (the arm's weight ahead of the
+    axle, ~0.1 N m at a 30 deg heading) is 80 % body yaw; the heading ran 9 deg past the
+    heading band's edge, the side load outgrew the pressing and the thrust ran out. Moved onto
+    x_b (roll, ~10x stiffer in PX4) with the x_r part left to the wheels, it is met. Faded out
+    where x_r is nearly normal to z_b (on a floor: there the heading torque is all yaw)."""
+    s = x_r_b[2]
+    w = min(1.0, max(0.0, (abs(s) - 0.05) / 0.1))
+    if w == 0.0:
+        return 0.0
+    yaw = torque_b[2] - _dot(torque_b, x_r_b) * s  # z_b part of torque_b less its x_r part
+    return -w * yaw / s
+
+
 def feasible_heading_rad(c: TerrestrialConfig, gamma: float, m: float, g: float,
                          u_max: float, f_n_arm: float = 0.0) -> float:
     """The widest heading from uphill (up to `heading_band_deg`) whose standstill needs stay
@@ -329,7 +362,8 @@ class TerrestrialController:
     def update(self, dt: float, p_w: Vec3, v_w: Vec3, q_wb: Quat, ref: RefSample,
                surface: Surface, arm_force_w: Vec3 = (0.0, 0.0, 0.0),
                arm_torque_b: Vec3 = (0.0, 0.0, 0.0), mass_kg: float = 2.22,
-               min_normal_n: float = 0.0) -> tuple[Quat, float, TerrestrialInfo]:
+               min_normal_n: float = 0.0, omega_b: Vec3 = (0.0, 0.0, 0.0),
+               ) -> tuple[Quat, float, TerrestrialInfo]:
         """Returns (attitude setpoint q_wb, collective thrust in N, info).
 
         `mass_kg` as in the aerial controller: the chassis alone when `arm_force_w` carries the
@@ -429,7 +463,9 @@ class TerrestrialController:
             half = feasible_heading_rad(c, gamma, m, g, self.u_max, _dot(arm_force_w, n))
             goal = _wrap(centre + max(-half, min(half, _wrap(goal - centre))))
         rate = heading_rate_limit(c, gamma)
+        prev_sp = self.alpha_sp
         self.alpha_sp = _turn_towards(self.alpha_sp, goal, rate * dt)
+        dalpha_sp = _wrap(self.alpha_sp - prev_sp) / dt if dt > 0.0 else 0.0
         # where the setpoint will be press_lead_s on, turning towards its goal
         alpha_ahead = _turn_towards(self.alpha_sp, goal, rate * c.press_lead_s)
 
@@ -448,7 +484,18 @@ class TerrestrialController:
             y_a = rolling_axes(surface, a)[1]
             lateral = max(abs(lateral), abs(-m * g * y_a[2] + f_arm[1]))
         x_r_b = qrotate_inv(q_wb, x_r)
-        tau_x = _dot(arm_torque_b, x_r_b)  # carried by the wheels (eq. 12, 4th row)
+        # the torque the rotors must meet: the arm's, and the heading's own loop (a
+        # disturbance of -tau_h about n asks the rotors for +tau_h), in the share of the
+        # heading that is body yaw, cos^2 beta: where PX4's own hold of it is weak (pressing
+        # lightly, the heading is roll and PX4 holds it; there the extra torque only shook
+        # the wheels: two letters' pen-downs lost the wall)
+        n_b = qrotate_inv(q_wb, n)
+        tau_h = math.cos(pose.beta_rad) ** 2 * (
+            c.heading_kp_nm * _wrap(self.alpha_sp - alpha)
+            + c.heading_kd_nms * (dalpha_sp - _dot(omega_b, n_b)))
+        torque_b = tuple(arm_torque_b[i] - tau_h * n_b[i] for i in range(3))
+        tau_x = _dot(torque_b, x_r_b)  # carried by the wheels (eq. 12, 4th row)
+        tau_x -= _heading_torque_by_roll(torque_b, x_r_b)
         f_req = max(c.min_normal_force_n, min_normal_n,
                     abs(lateral) / (c.mu_static * c.lateral_friction_use),
                     abs(tau_x) / c.half_track_m)
@@ -461,7 +508,7 @@ class TerrestrialController:
         q_sp = attitude_on_surface(surface, self.alpha_sp, beta)
         phi, dpsi, _ = contact_angles(gamma, self.alpha_sp)
         force_w = tuple(sol.f_x * x_r[i] + sol.f_z * n[i] for i in range(3))
-        ff = tuple(arm_torque_b[i] - tau_x * x_r_b[i] for i in range(3))
+        ff = tuple(torque_b[i] - tau_x * x_r_b[i] for i in range(3))
         info = TerrestrialInfo(
             alpha_rad=alpha, alpha_sp_rad=self.alpha_sp, los_rad=math.nan if q is None else q,
             k_los=k, v_cmd_w=(v_cmd[0], v_cmd[1], v_cmd[2]), a_cmd_w=self.a_cmd_w,

@@ -203,7 +203,7 @@ class Pipeline:
                 press = max(press, self.cfg.contact.unknown_press_n)
             q_sp, thrust_n, info = self.terrestrial.update(
                 dt, est.p_w, est.v_w, est.q_wb, ref, surf.surface, arm_force_w, n0_b, mass,
-                press)
+                press, est.omega_b)
             force_w, torque_b = info.force_w, info.arm_torque_ff_b
             self._pressing_n = info.normal_force_n
             thrust_n = self._thrust_on_surface(thrust_n, est.q_wb, info)

@@ -326,3 +326,60 @@ def test_eq17_a_reversing_reference_re_aims_the_back_once(side):
     assert max(abs(t) for t in turned) <= k * abs(los) + 1e-6
     assert turned[25] == pytest.approx(k * los, abs=1e-6)
     assert turned[-1] == pytest.approx(-k * los, abs=1e-6)
+
+
+def _ff_parts(info, q, s, alpha):
+    """The torque the rotors must meet (arm_torque_ff_b) along body z, the normal and the
+    axle, and the x_r axis in body axes."""
+    R = np.array(rotmat(q))
+    x_r, y_r, n = (R.T @ np.array(a) for a in rolling_axes(s, alpha))
+    ff = np.array(info.arm_torque_ff_b)
+    return ff, ff[2], ff @ n, ff @ y_r, x_r
+
+
+@pytest.mark.parametrize("beta_deg", [120.0, 150.0, 165.0])
+def test_on_a_wall_the_heading_torque_goes_through_roll_not_yaw(beta_deg):
+    # the arm's torque about the normal (its weight ahead of the axle at a heading off uphill):
+    # PX4 is sent none of it about z_b, all of it about the normal, the axle's part unchanged;
+    # the x_r part that costs is carried by the wheels, which the normal force must allow
+    ctl, m = _quiet(heading_kp_nm=0.0, heading_kd_nms=0.0), 2.22
+    s, alpha = Surface(90 * DEG, 0.0), 20 * DEG
+    q = attitude_on_surface(s, alpha, beta_deg * DEG)
+    R = np.array(rotmat(q))
+    x_r, y_r, n = (R.T @ np.array(a) for a in rolling_axes(s, alpha))
+    arm = 0.1 * n + 0.05 * y_r + 0.2 * x_r
+    _, _, info = ctl.update(0.01, Z, Z, q, RefSample(Z, Z, Z, 0.0, 0), s,
+                            arm_torque_b=tuple(arm), mass_kg=m)
+    ff, ff_z, ff_n, ff_y, _ = _ff_parts(info, q, s, alpha)
+    assert ff_z == pytest.approx(0.0, abs=1e-12)
+    assert ff_n == pytest.approx(0.1) and ff_y == pytest.approx(0.05)
+    # the wheels carry what is left about x_r: the arm's, less what the roll axis adds
+    left = (arm - ff) @ x_r
+    assert info.normal_force_req_n >= abs(left) / ctl.cfg.half_track_m - 1e-9
+
+
+def test_on_the_floor_the_heading_torque_stays_yaw():
+    ctl, m = _quiet(heading_kp_nm=0.0, heading_kd_nms=0.0), 2.22
+    s = Surface.floor()
+    q = attitude_on_surface(s, 0.3, 0.0)
+    _, _, info = ctl.update(0.01, Z, Z, q, RefSample(Z, Z, Z, 0.0, 0), s,
+                            arm_torque_b=(0.0, 0.5, 0.2), mass_kg=m)
+    np.testing.assert_allclose(info.arm_torque_ff_b, (0.0, 0.5, 0.2), atol=1e-12)
+
+
+def test_heading_loop_torque_on_a_surface():
+    # held setpoint, measured heading 0.1 rad past it and turning on at 0.2 rad/s: the rotors
+    # are asked for Kp * error + Kd * (setpoint rate - turn rate) about the normal, in the
+    # share of the heading that is body yaw (cos^2 beta)
+    kp, kd = 1.5, 0.3
+    ctl, m = _quiet(heading_kp_nm=kp, heading_kd_nms=kd), 2.22
+    s, beta = Surface(90 * DEG, 0.0), 140 * DEG
+    ref = RefSample(Z, Z, Z, 0.0, 0)
+    ctl.update(0.01, Z, Z, attitude_on_surface(s, 0.0, beta), ref, s, mass_kg=m)
+    q = attitude_on_surface(s, 0.1, beta)
+    n_b = np.array(rotmat(q)).T @ np.array(s.normal_w)
+    _, _, info = ctl.update(0.01, Z, Z, q, ref, s, mass_kg=m, omega_b=tuple(0.2 * n_b))
+    assert info.alpha_sp_rad == pytest.approx(0.0)
+    _, ff_z, ff_n, _, _ = _ff_parts(info, q, s, 0.1)
+    assert -ff_n == pytest.approx(math.cos(beta) ** 2 * (kp * -0.1 + kd * (0.0 - 0.2)))
+    assert ff_z == pytest.approx(0.0, abs=1e-12)
