@@ -196,7 +196,7 @@ class TerrestrialInfo:
     thrust_raised: bool  # eq. 18's ||F|| was too small and was raised
     saturated: bool  # the x_r force could not be produced in full
     shortfall_n: float  # x_r force missing (0 unless saturated)
-    arm_torque_ff_b: Vec3  # arm torque the rotors must meet (the wheels take its x_r part)
+    arm_torque_ff_b: Vec3  # torque the rotors must meet: the arm's and the heading loop's
 
 
 _REST_S = 0.1  # a reference at rest this long has stopped (a reversal passes in a tick or two)
@@ -305,13 +305,9 @@ def solve_thrust_pitch(a0: float, n0: float, mu_s: float, f_req: float, u18: flo
 def _heading_torque_by_roll(torque_b: Vec3, x_r_b: Vec3) -> float:
     """The multiple of x_r (the wheels carry any torque about it, eq. 12's 4th row) to add to
     the torque the rotors must meet, `torque_b` less its x_r part, so that none of it is left
-    about z_b: PX4 holds body yaw weakly (MC_YAW_P 2.8 on the drag torque, and the mixer serves
-    it last) and `TorqueFeedForward` does not send it. On a wall the thrust axis leans
-    beta ~ 145 deg from the normal, so a torque about the normal (the arm's weight ahead of the
-    axle, ~0.1 N m at a 30 deg heading) is 80 % body yaw; the heading ran 9 deg past the
-    heading band's edge, the side load outgrew the pressing and the thrust ran out. Moved onto
-    x_b (roll, ~10x stiffer in PX4) with the x_r part left to the wheels, it is met. Faded out
-    where x_r is nearly normal to z_b (on a floor: there the heading torque is all yaw)."""
+    about z_b, which PX4 holds weakly and `TorqueFeedForward` does not send (the module's
+    docstring says why). Faded out where x_r is nearly normal to z_b (on a floor: there the
+    heading torque is all yaw)."""
     s = x_r_b[2]
     w = min(1.0, max(0.0, (abs(s) - 0.05) / 0.1))
     if w == 0.0:
