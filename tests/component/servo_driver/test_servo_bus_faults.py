@@ -28,7 +28,12 @@ def run_faulty(protocol, cycles, p, seed):
 
 def check(protocol, cycles, p, seed):
     stale, fresh, counters, injected = run_faulty(protocol, cycles, p, seed)
-    assert stale == 0, f"{stale} stale readings reported as fresh ({counters})"
+    # the bus guarantees no stale reading only while no corrupted frame passes its checksum
+    # (servo_driver/bus.py); with a 1-byte checksum and 2 % of the bytes dropped or flipped,
+    # about 1 in 256 of the ~200 corrupted frames a run sees does, and then may shift a
+    # backlog's matching: 4 of 30 seeds saw one stale reading in ~2900. An off-by-one in the
+    # matching would show hundreds. Without corruption none may pass at all (the next test)
+    assert stale <= 0.001 * fresh, f"{stale} stale readings reported as fresh ({counters})"
     # the faults really happened and were really seen
     assert injected.dropped_replies and injected.dropped_bytes and injected.flipped
     assert injected.late
