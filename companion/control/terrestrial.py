@@ -302,9 +302,9 @@ def solve_thrust_pitch(a0: float, n0: float, mu_s: float, f_req: float, u18: flo
                          abs(need) - abs(fx))
 
 
-def _heading_torque_by_roll(torque_b: Vec3, x_r_b: Vec3) -> float:
+def _heading_torque_by_roll(torque_b: Vec3, x_r_b: Vec3, tau_x: float) -> float:
     """The multiple of x_r (the wheels carry any torque about it, eq. 12's 4th row) to add to
-    the torque the rotors must meet, `torque_b` less its x_r part, so that none of it is left
+    the torque the rotors must meet, `torque_b` less its x_r part `tau_x`, so that none is left
     about z_b, which PX4 holds weakly and `TorqueFeedForward` does not send (the module's
     docstring says why). Faded out where x_r is nearly normal to z_b (on a floor: there the
     heading torque is all yaw)."""
@@ -312,7 +312,7 @@ def _heading_torque_by_roll(torque_b: Vec3, x_r_b: Vec3) -> float:
     w = min(1.0, max(0.0, (abs(s) - 0.05) / 0.1))
     if w == 0.0:
         return 0.0
-    yaw = torque_b[2] - _dot(torque_b, x_r_b) * s  # z_b part of torque_b less its x_r part
+    yaw = torque_b[2] - tau_x * s  # z_b part of torque_b less its x_r part
     return -w * yaw / s
 
 
@@ -491,7 +491,7 @@ class TerrestrialController:
             + c.heading_kd_nms * (dalpha_sp - _dot(omega_b, n_b)))
         torque_b = tuple(arm_torque_b[i] - tau_h * n_b[i] for i in range(3))
         tau_x = _dot(torque_b, x_r_b)  # carried by the wheels (eq. 12, 4th row)
-        tau_x -= _heading_torque_by_roll(torque_b, x_r_b)
+        tau_x -= _heading_torque_by_roll(torque_b, x_r_b, tau_x)
         f_req = max(c.min_normal_force_n, min_normal_n,
                     abs(lateral) / (c.mu_static * c.lateral_friction_use),
                     abs(tau_x) / c.half_track_m)

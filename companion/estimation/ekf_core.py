@@ -26,7 +26,7 @@ import math
 import numba as nb
 import numpy as np
 
-from companion.estimation.ekf_kernels import propagate_into, strapdown, update_pose
+from companion.estimation.ekf_kernels import propagate_into, qmul_exp, strapdown, update_pose
 
 _jit = nb.njit(cache=True, nogil=True, error_model="numpy", boundscheck=True)
 
@@ -120,26 +120,6 @@ def _qmul(aw, ax, ay, az, bw, bx, by, bz):
             aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx,
             aw * bz + ax * by - ay * bx + az * bw)
-
-
-@_jit
-def _qexp(rx, ry, rz):
-    a = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if a < 1e-12:
-        return _qnormalize(1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)
-    s = math.sin(0.5 * a) / a
-    return math.cos(0.5 * a), rx * s, ry * s, rz * s
-
-
-@_jit
-def _qmul_exp(qw, qx, qy, qz, rx, ry, rz):
-    ew, ex, ey, ez = _qexp(rx, ry, rz)
-    rw = qw * ew - qx * ex - qy * ey - qz * ez
-    rx_ = qw * ex + qx * ew + qy * ez - qz * ey
-    ry_ = qw * ey - qx * ez + qy * ew + qz * ex
-    rz_ = qw * ez + qx * ey - qy * ex + qz * ew
-    n = math.sqrt(rw * rw + rx_ * rx_ + ry_ * ry_ + rz_ * rz_)
-    return rw / n, rx_ / n, ry_ / n, rz_ / n
 
 
 @_jit
@@ -303,7 +283,7 @@ def _initialise(I, X, P, W, HI, HN, HP, PI, PF, t_m, px, py, pz, qw, qx, qy, qz)
 @_jit
 def _inject(X, dx):
     """Ekf._inject: the error-state correction into the nominal state."""
-    qw, qx, qy, qz = _qmul_exp(X[6], X[7], X[8], X[9], dx[6], dx[7], dx[8])
+    qw, qx, qy, qz = qmul_exp(X[6], X[7], X[8], X[9], dx[6], dx[7], dx[8])
     for i in range(6):
         X[i] = X[i] + dx[i]
     X[6], X[7], X[8], X[9] = qw, qx, qy, qz
@@ -519,7 +499,7 @@ def estimate(I, X, P, t_ns):
     v = (vx + awx * dt, vy + awy * dt, vz + awz * dt)
     q = (qw, qx, qy, qz)
     if dt > 0.0:
-        q = _qmul_exp(qw, qx, qy, qz, wx * dt, wy * dt, wz * dt)
+        q = qmul_exp(qw, qx, qy, qz, wx * dt, wy * dt, wz * dt)
     imu_fresh = I[I_PROP] != 0 and t_ns - I[I_T] <= I[K_EXTRAP]
     age = (t_ns - I[I_ACC]) * 1e-9 if I[I_HAS_ACC] else math.inf
     std = pos_std(P)

@@ -8,6 +8,7 @@ import math
 
 import orjson
 import pytest
+from test_ground_mission import hover_inputs  # still at 1 m: IMU every tick, mocap every other
 
 from companion.adapters.zenoh.commands import Envelope
 from companion.config.params import CompanionConfig
@@ -15,7 +16,7 @@ from companion.config.schema import load
 from companion.core.pipeline import Pipeline
 from companion.modes import manager as modes
 from companion.modes.pause import Pause, Ramp, refuses_resume
-from companion.msgs import Header, ImuSample, MocapPose, ModeRequest
+from companion.msgs import Header, ModeRequest
 
 TICK = 4_000_000
 HDR = Header(stamp_ns=1, recv_ns=1, seq=1, source="ground")
@@ -74,18 +75,6 @@ def test_the_ramp_starts_at_rest_and_joins_the_path():
     assert v == (0.3, 0.0, 0.0) and a == pytest.approx((0.2, 0.0, 0.0))
 
 
-def _inputs(k: int):
-    """Still at 1 m: an IMU sample every tick, a mocap pose every other."""
-    t = k * TICK
-    out = [ImuSample(header=Header(stamp_ns=t, recv_ns=t, seq=k, source="px4.imu"),
-                     gyro_b=(0.0, 0.0, 0.0), accel_b=(0.0, 0.0, 9.80665))]
-    if k % 2 == 0:
-        out.append(MocapPose(header=Header(stamp_ns=t, recv_ns=t, seq=k, source="mocap"),
-                             body_id=1, p_w=(0.0, 0.0, 1.0), q_wb=(1.0, 0.0, 0.0, 0.0),
-                             valid=True))
-    return out
-
-
 def _req(k: int, what: str):
     t = k * TICK
     return ModeRequest(header=Header(stamp_ns=t, recv_ns=t, seq=k, source="ground"),
@@ -102,7 +91,7 @@ def _fly(requests: dict[int, str], n: int):
         {"kind": "hover", "target_w": [4, 0, 1], "duration_s": 1.0}]}))
     rows, diags, events = [], [], []
     for k in range(1, n):
-        ins = _inputs(k) + ([_req(k, requests[k])] if k in requests else [])
+        ins = hover_inputs(k) + ([_req(k, requests[k])] if k in requests else [])
         out = pipe.step(k * TICK, ins)
         dbg = out.debug
         rows.append((pipe.modes.mode, dbg.p_ref_w if dbg else None, dbg.v_ref_w if dbg else None))
@@ -153,7 +142,7 @@ def test_a_hold_during_the_approach_resumes_with_the_attach_flown_again():
                     {"kind": "attach", "surface": "wall", "target_w": [1.0, 0.0, 1.0]}]}))
     events, refs = [], {}
     for k in range(1, 1500):
-        ins = _inputs(k) + ([_req(k, {750: "hold", 1000: "resume"}[k])]
+        ins = hover_inputs(k) + ([_req(k, {750: "hold", 1000: "resume"}[k])]
                             if k in (750, 1000) else [])
         out = pipe.step(k * TICK, ins)
         events.extend((k, e.previous, e.mode, e.reason) for e in out.events)
